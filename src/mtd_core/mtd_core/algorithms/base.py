@@ -1,0 +1,79 @@
+"""The one interface every algorithm implements.
+
+An algorithm instance drives one sensor. Each step it gets an `Observation`
+holding only what that sensor may know, and returns a displacement command;
+afterwards it may hand back one `PeerMessage` for the other sensors, which
+they receive with their next observation. That one-step delay is the same
+in the in-process engine and over DDS, so both give the same run.
+"""
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldInfo:
+    """What every sensor knows before the run: the map and the sensing model."""
+
+    area: float
+    fov: float
+    sensor_speed: float
+    target_speed: float
+    obstacles: np.ndarray          # (M, 4) segments
+    n_sensors: int
+    source_points: np.ndarray      # (K, 2) nominal source positions (Krishna's assumed statistics)
+    source_walls: tuple            # their walls
+    emission_rate: float           # assumed lambda per source
+
+    @classmethod
+    def from_scenario(cls, scenario):
+        return cls(area=scenario.area, fov=scenario.fov, sensor_speed=scenario.sensor_speed,
+                   target_speed=scenario.target_speed, obstacles=scenario.obstacles,
+                   n_sensors=scenario.n_sensors, source_points=scenario.source_points(),
+                   source_walls=scenario.sources, emission_rate=scenario.emission_rate)
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    """What one sensor knows at one step."""
+
+    step: int
+    sensor_id: int
+    position: np.ndarray           # (2,) its own position
+    targets: np.ndarray            # (N, 5) id, x, y, vx, vy of the targets it sees
+    peers: tuple = ()              # PeerMessages the others sent after the previous step
+
+
+class Algorithm:
+    """Base class: subclasses set the class attributes and implement `decide`.
+
+    `cooperation` is 'none', 'implicit' or 'explicit'; `shares` names what
+    the sensor puts in its PeerMessage ('position', 'plan', 'targets'); an
+    empty `shares` means it sends nothing at all. `defaults` are the tunable
+    parameters, overridable per scenario.
+    """
+
+    name = ''
+    cooperation = 'none'
+    shares = ()
+    defaults = {}
+
+    def __init__(self, sensor_id, info, params, rng):
+        self.sensor_id = sensor_id
+        self.info = info
+        self.params = params
+        self.rng = rng
+
+    def decide(self, obs):
+        """Return the displacement (dx, dy) wanted for this step."""
+        raise NotImplementedError
+
+    def message(self, obs):
+        """The PeerMessage to broadcast after `decide`, or None."""
+        return None
+
+
+def unit(vector):
+    norm = float(np.hypot(vector[0], vector[1]))
+    return np.zeros(2) if norm < 1e-12 else np.asarray(vector, dtype=float) / norm

@@ -1,0 +1,12 @@
+"""Parker's `Fixed` baseline: the sensor never moves."""
+
+import numpy as np
+
+from .base import Algorithm
+
+
+class Stationary(Algorithm):
+    name = 'stationary'
+
+    def decide(self, obs):
+        return np.zeros(2)

@@ -1,0 +1,96 @@
+"""The in-process engine: world and agents in one loop, the reference for every other runner.
+
+Each step: the world reports its state, every agent decides from its own
+observation plus the peer messages of the step before, the world advances.
+The distributed system runs the same sequence over DDS.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from . import metrics
+from .algorithms import WorldInfo, make_algorithm
+from .algorithms.base import Observation
+from .packets import decode_rows, encode_rows, wire_size
+from .scenario import algorithm_params
+from .world import World
+
+
+def world_rng(seed, run):
+    return np.random.default_rng([seed, run, 0])
+
+
+def agent_rng(seed, run, sensor_id):
+    return np.random.default_rng([seed, run, 1, sensor_id])
+
+
+@dataclasses.dataclass
+class RunResult:
+    counts: np.ndarray           # (steps, S + 1) measured detection counts
+    peer_bytes: np.ndarray       # (steps,) CDR bytes of peer messages sent per measured step
+    trails: np.ndarray | None    # (steps, S, 2) sensor positions, when asked for
+    last: object = None          # the final Snapshot (for plots)
+
+    def summary(self):
+        return metrics.summarize_run(self.counts)
+
+
+def make_agents(scenario, algorithm, seed, run):
+    info = WorldInfo.from_scenario(scenario)
+    params = algorithm_params(scenario, algorithm)
+    return [make_algorithm(algorithm, i, info, params, agent_rng(seed, run, i))
+            for i in range(scenario.n_sensors)]
+
+
+def transmit(messages):
+    """Pass messages through their wire encoding, as DDS would: same rows, same bytes."""
+    return [decode_rows(encode_rows(m), m.step) for m in messages]
+
+
+def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
+             keep_trails=False, on_step=None):
+    """One run; `on_step(snapshot, commands, messages)` sees every step, warm-up included."""
+    steps = scenario.steps if steps is None else steps
+    warmup = scenario.warmup if warmup is None else warmup
+    world = World(scenario, case, world_rng(seed, run))
+    agents = make_agents(scenario, algorithm, seed, run)
+    n = scenario.n_sensors
+    counts = np.zeros((steps, n + 1), dtype=np.int64)
+    peer_bytes = np.zeros(steps, dtype=np.int64)
+    trails = np.zeros((steps, n, 2)) if keep_trails else None
+    inbox = []
+    snap = None
+    for t in range(warmup + steps):
+        snap = world.observe()
+        commands = np.zeros((n, 2))
+        outbox = []
+        for i, agent in enumerate(agents):
+            obs = Observation(step=t, sensor_id=i, position=snap.sensors[i],
+                              targets=snap.visible_targets(i),
+                              peers=tuple(m for m in inbox if m.sensor_id != i))
+            commands[i] = agent.decide(obs)
+            msg = agent.message(obs)
+            if msg is not None:
+                outbox.append(msg)
+        if on_step is not None:
+            on_step(snap, commands, outbox)
+        m = t - warmup
+        if m >= 0:
+            counts[m] = snap.detection_counts()
+            peer_bytes[m] = sum(wire_size(msg) for msg in outbox)
+            if keep_trails:
+                trails[m] = snap.sensors
+        inbox = transmit(outbox)
+        world.advance(commands)
+    return RunResult(counts=counts, peer_bytes=peer_bytes, trails=trails, last=snap)
+
+
+def run_many(scenario, case, algorithm, seed, runs, steps=None, warmup=None, progress=None):
+    """`runs` independent runs (run indices 0 .. runs - 1) and their aggregate."""
+    summaries = []
+    for r in range(runs):
+        summaries.append(run_once(scenario, case, algorithm, seed, r, steps, warmup).summary())
+        if progress is not None:
+            progress(r + 1, runs)
+    return metrics.aggregate(summaries), summaries

@@ -1,0 +1,143 @@
+"""Planar geometry of sensors, targets and segment obstacles.
+
+The hot paths (line of sight, crossing tests) are vectorised numpy over
+arrays of points and segments; shapely builds the visible FOV polygon when a
+polygon is wanted (Krishna's transit times, plots), and the two agree.
+"""
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon, box
+
+_EMPTY_SEGMENTS = np.zeros((0, 4))
+
+
+def as_segments(obstacles):
+    """Obstacles as an (M, 4) float array of x1, y1, x2, y2."""
+    seg = np.asarray(obstacles, dtype=float)
+    return seg.reshape(-1, 4) if seg.size else _EMPTY_SEGMENTS
+
+
+def _cross(ox, oy, ax, ay, bx, by):
+    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+
+
+def segments_cross(p, q, segments):
+    """(N, M) bool: does segment p[n]q[n] meet obstacle m (touching counts).
+
+    Touching counts as meeting so that a sensor can neither look along nor
+    step onto an obstacle: the conservative reading of "cannot see through,
+    cannot cross".
+    """
+    p = np.asarray(p, dtype=float).reshape(-1, 2)
+    q = np.asarray(q, dtype=float).reshape(-1, 2)
+    segments = as_segments(segments)
+    if len(segments) == 0 or len(p) == 0:
+        return np.zeros((len(p), len(segments)), dtype=bool)
+    px, py = p[:, 0:1], p[:, 1:2]
+    qx, qy = q[:, 0:1], q[:, 1:2]
+    ax, ay, bx, by = (segments[:, i][None, :] for i in range(4))
+    d1 = _cross(ax, ay, bx, by, px, py)
+    d2 = _cross(ax, ay, bx, by, qx, qy)
+    d3 = _cross(px, py, qx, qy, ax, ay)
+    d4 = _cross(px, py, qx, qy, bx, by)
+    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    # Collinear pieces pass the sign test even when disjoint; keep them only
+    # if their bounding boxes overlap.
+    collinear = (d1 == 0) & (d2 == 0)
+    if collinear.any():
+        overlap_x = (np.minimum(px, qx) <= np.maximum(ax, bx)) & (np.minimum(ax, bx) <= np.maximum(px, qx))
+        overlap_y = (np.minimum(py, qy) <= np.maximum(ay, by)) & (np.minimum(ay, by) <= np.maximum(py, qy))
+        proper = np.where(collinear, overlap_x & overlap_y, proper)
+    return proper
+
+
+def in_fov(sensors, points, fov):
+    """(S, N) bool: point n inside the axis-aligned square FOV of side `fov` of sensor s."""
+    sensors = np.asarray(sensors, dtype=float).reshape(-1, 2)
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    half = fov / 2.0
+    d = np.abs(points[None, :, :] - sensors[:, None, :])
+    return (d[..., 0] <= half) & (d[..., 1] <= half)
+
+
+def visible(sensors, points, fov, segments):
+    """(S, N) bool: sensor s sees point n: inside its FOV with a clear line of sight."""
+    sensors = np.asarray(sensors, dtype=float).reshape(-1, 2)
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    seen = in_fov(sensors, points, fov)
+    segments = as_segments(segments)
+    if len(segments) == 0 or not seen.any():
+        return seen
+    s_idx, n_idx = np.nonzero(seen)
+    blocked = segments_cross(sensors[s_idx], points[n_idx], segments).any(axis=1)
+    seen[s_idx[blocked], n_idx[blocked]] = False
+    return seen
+
+
+def point_segment_distance(points, segments):
+    """(N, M) distance from point n to the nearest point of segment m."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    segments = as_segments(segments)
+    a = segments[None, :, 0:2]
+    b = segments[None, :, 2:4]
+    p = points[:, None, :]
+    ab = b - a
+    length2 = np.maximum((ab ** 2).sum(axis=-1), 1e-300)
+    t = np.clip(((p - a) * ab).sum(axis=-1) / length2, 0.0, 1.0)
+    nearest = a + t[..., None] * ab
+    return np.linalg.norm(p - nearest, axis=-1)
+
+
+def nearest_points_on_segments(points, segments):
+    """(N, M, 2) nearest point of segment m to point n."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    segments = as_segments(segments)
+    a = segments[None, :, 0:2]
+    ab = segments[None, :, 2:4] - a
+    length2 = np.maximum((ab ** 2).sum(axis=-1), 1e-300)
+    t = np.clip(((points[:, None, :] - a) * ab).sum(axis=-1) / length2, 0.0, 1.0)
+    return a + t[..., None] * ab
+
+
+def fov_box(sensor, fov):
+    x, y = float(sensor[0]), float(sensor[1])
+    half = fov / 2.0
+    return box(x - half, y - half, x + half, y + half)
+
+
+def shadow(sensor, segment, reach):
+    """The region an obstacle hides from a sensor, cut off `reach` away.
+
+    The segment's end points and its midpoint are pushed radially away from
+    the sensor; the middle ray keeps the far edge outside the FOV even when
+    the sensor is close to a long obstacle (an angle near pi). None when the
+    sensor is collinear with the segment: it hides nothing but the segment.
+    """
+    s = np.asarray(sensor, dtype=float)
+    a = np.asarray(segment[0:2], dtype=float)
+    b = np.asarray(segment[2:4], dtype=float)
+    if abs(_cross(s[0], s[1], a[0], a[1], b[0], b[1])) < 1e-12:
+        return None
+    far = []
+    for end in (b, (a + b) / 2.0, a):
+        ray = end - s
+        norm = max(float(np.hypot(*ray)), 1e-12)
+        far.append(tuple(s + ray / norm * (norm + reach)))
+    return Polygon([tuple(a), tuple(b), *far])
+
+
+def visible_region(sensor, fov, segments):
+    """The FOV square minus the shadows obstacles cast from the sensor (shapely)."""
+    region = fov_box(sensor, fov)
+    reach = 2.0 * fov
+    shadows = []
+    for seg in as_segments(segments):
+        if not region.intersects(shapely.LineString([seg[0:2], seg[2:4]])):
+            continue
+        shade = shadow(sensor, seg, reach)
+        if shade is not None:
+            shadows.append(shade)
+    if shadows:
+        region = region.difference(shapely.union_all(shadows))
+    return region

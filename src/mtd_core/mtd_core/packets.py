@@ -1,0 +1,106 @@
+"""What sensors say to each other, and what it costs on the wire.
+
+A `PeerMessage` is the one thing an agent may send to the other agents. On
+DDS it travels as a `sensor_msgs/PointCloud2` whose rows are typed records
+(`ROW_FIELDS`): one SELF row (sender id, position, goal), then TARGET rows
+(target id, position, velocity) and PLAN rows (step offset, waypoint). The
+in-process engine encodes every message into those same rows and charges
+their exact CDR size, so both engines count bandwidth alike and the agents
+decide on bit-identical numbers.
+"""
+
+import dataclasses
+
+import numpy as np
+
+KIND_SELF, KIND_TARGET, KIND_PLAN = 0, 1, 2
+
+#: (name, PointField datatype, byte offset): INT32 = 5, FLOAT64 = 8.
+ROW_FIELDS = (('kind', 5, 0), ('id', 5, 4), ('x', 8, 8), ('y', 8, 16), ('vx', 8, 24), ('vy', 8, 32))
+ROW_DTYPE = np.dtype({'names': [f[0] for f in ROW_FIELDS],
+                      'formats': ['<i4', '<i4', '<f8', '<f8', '<f8', '<f8'],
+                      'offsets': [f[2] for f in ROW_FIELDS], 'itemsize': 40})
+FRAME_ID = 'map'
+
+
+@dataclasses.dataclass(frozen=True)
+class PeerMessage:
+    """One sensor's broadcast after step `step`; its peers read it at `step + 1`."""
+
+    sensor_id: int
+    step: int
+    position: tuple
+    goal: tuple = (0.0, 0.0)
+    targets: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 5)))
+    plan: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+
+
+def encode_rows(msg):
+    """The message as a structured array of ROW_DTYPE, SELF row first."""
+    targets = np.asarray(msg.targets, dtype=float).reshape(-1, 5)
+    plan = np.asarray(msg.plan, dtype=float).reshape(-1, 2)
+    rows = np.zeros(1 + len(targets) + len(plan), dtype=ROW_DTYPE)
+    rows[0] = (KIND_SELF, msg.sensor_id, msg.position[0], msg.position[1], msg.goal[0], msg.goal[1])
+    t = rows[1:1 + len(targets)]
+    t['kind'] = KIND_TARGET
+    t['id'] = targets[:, 0]
+    t['x'], t['y'], t['vx'], t['vy'] = targets[:, 1], targets[:, 2], targets[:, 3], targets[:, 4]
+    p = rows[1 + len(targets):]
+    p['kind'] = KIND_PLAN
+    p['id'] = np.arange(1, len(plan) + 1)
+    p['x'], p['y'] = plan[:, 0], plan[:, 1]
+    return rows
+
+
+def decode_rows(rows, step):
+    """Inverse of `encode_rows`; raises ValueError on a malformed message."""
+    rows = np.asarray(rows)
+    if rows.dtype != ROW_DTYPE:
+        raise ValueError('peer message rows have the wrong layout')
+    if len(rows) == 0 or rows[0]['kind'] != KIND_SELF:
+        raise ValueError('peer message does not start with its sender row')
+    kinds = rows['kind']
+    if not np.isin(kinds[1:], (KIND_TARGET, KIND_PLAN)).all():
+        raise ValueError('peer message has rows of unknown kind')
+    values = np.column_stack([rows['x'], rows['y'], rows['vx'], rows['vy']])
+    if not np.isfinite(values).all():
+        raise ValueError('peer message has non-finite numbers')
+    head = rows[0]
+    t = rows[kinds == KIND_TARGET]
+    p = rows[kinds == KIND_PLAN]
+    return PeerMessage(
+        sensor_id=int(head['id']), step=int(step),
+        position=(float(head['x']), float(head['y'])), goal=(float(head['vx']), float(head['vy'])),
+        targets=np.column_stack([t['id'].astype(float), t['x'], t['y'], t['vx'], t['vy']]).reshape(-1, 5),
+        plan=np.column_stack([p['x'], p['y']]).reshape(-1, 2))
+
+
+def _align(offset, size):
+    return offset + (-offset) % size
+
+
+def pointcloud2_cdr_size(n_rows, frame_id=FRAME_ID, fields=ROW_FIELDS, point_step=40):
+    """Serialized size in bytes of a one-row-high PointCloud2, as `ros2 topic bw` counts it.
+
+    XCDR1 little endian: a 4-byte encapsulation header, then every primitive
+    aligned to its own size relative to the end of that header.
+    """
+    o = 8                                   # header.stamp: int32 sec, uint32 nanosec
+    o += 4 + len(frame_id) + 1              # header.frame_id
+    o = _align(o, 4) + 8                    # height, width
+    o = _align(o, 4) + 4                    # fields: sequence length
+    for name, _, _ in fields:
+        o = _align(o, 4) + 4 + len(name) + 1
+        o = _align(o, 4) + 4                # offset
+        o += 1                              # datatype
+        o = _align(o, 4) + 4                # count
+    o += 1                                  # is_bigendian
+    o = _align(o, 4) + 8                    # point_step, row_step
+    o = _align(o, 4) + 4 + n_rows * point_step
+    o += 1                                  # is_dense
+    return 4 + o
+
+
+def wire_size(msg):
+    """CDR bytes of a PeerMessage as the distributed system sends it."""
+    return pointcloud2_cdr_size(len(msg.targets) + len(msg.plan) + 1)

@@ -1,0 +1,25 @@
+# Standard case with 4 target sources, one on each wall.
+# Model choices behind every number: docs/model.md
+name: sources4
+description: "Standard case with 4 target sources, one on each wall."
+area: 600.0             # side of the square environment
+fov: 60.0              # side of each sensor's square field of view
+sensors:                # four near the corners, one at the centre
+  - [60.0, 60.0]
+  - [540.0, 60.0]
+  - [60.0, 540.0]
+  - [540.0, 540.0]
+  - [300.0, 300.0]
+obstacles:               # random length, orientation and position, drawn from their own seed
+  count: 5
+  seed: 1
+  min_length: 40.0
+  max_length: 150.0
+  clearance: 20.0
+sources: [top, left, bottom, right]
+emission_rate: 0.025    # lambda: Poisson targets per step per source
+target_speed: 2.0       # distance per step
+sensor_speed: 3.0       # the most a sensor moves per step
+source_speed: 2.0       # unknown case: sources random-walk along their wall
+steps: 1000             # measured steps per run
+warmup: 300             # steps simulated before measuring, so the area fills with targets

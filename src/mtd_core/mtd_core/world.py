@@ -1,0 +1,159 @@
+"""The simulated world: sources, targets, sensors, obstacles, one step at a time.
+
+A step has two halves. `observe()` reports the state at step t: what every
+sensor sees and how many sensors see each target. `advance(commands)` moves
+the sensors by their commands and the targets by their own rules, and emits
+new targets, giving the state at t + 1. The in-process engine and the world
+node both drive exactly this class, which is why their runs agree.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from . import geometry
+from .scenario import CASES, wall_frame, wall_midpoint
+
+#: Columns of a target table: id, x, y, vx, vy (velocity = last displacement).
+TARGET_COLUMNS = ('id', 'x', 'y', 'vx', 'vy')
+
+
+@dataclasses.dataclass
+class Snapshot:
+    """The state at one step as the sensors and the evaluator get it."""
+
+    step: int
+    sensors: np.ndarray        # (S, 2) sensor positions
+    targets: np.ndarray        # (N, 5) every target in the area
+    seen: np.ndarray           # (S, N) bool, sensor s sees target n
+
+    def visible_targets(self, sensor_id):
+        return self.targets[self.seen[sensor_id]]
+
+    def detection_counts(self):
+        """counts[k] = number of targets seen by exactly k sensors, k = 0 .. S."""
+        per_target = self.seen.sum(axis=0)
+        return np.bincount(per_target, minlength=self.seen.shape[0] + 1)
+
+
+class World:
+    """One run's physics, seeded by `rng` (a numpy Generator)."""
+
+    def __init__(self, scenario, case, rng):
+        if case not in CASES:
+            raise ValueError(f'case must be one of {CASES}, got {case!r}')
+        self.scenario = scenario
+        self.case = case
+        self.rng = rng
+        self.obstacles = geometry.as_segments(scenario.obstacles)
+        self.sensors = np.array(scenario.sensors, dtype=float)
+        self.step_index = 0
+        self.next_id = 0
+        self.targets = np.zeros((0, 5))
+        self.target_wall = np.zeros(0, dtype=int)
+        self.source_pos = np.array([wall_midpoint(w, scenario.area) for w in scenario.sources])
+        frames = [wall_frame(w) for w in scenario.sources]
+        self.tangent = np.array([f[0] for f in frames])
+        self.normal = np.array([f[1] for f in frames])
+
+    def observe(self):
+        targets = self.targets
+        seen = geometry.visible(self.sensors, targets[:, 1:3], self.scenario.fov, self.obstacles)
+        return Snapshot(self.step_index, self.sensors.copy(), targets.copy(), seen)
+
+    def advance(self, commands):
+        """Apply one displacement command (dx, dy) per sensor, then move everything else."""
+        commands = np.asarray(commands, dtype=float).reshape(self.sensors.shape)
+        self._move_sensors(commands)
+        self._move_targets()
+        self._move_sources()
+        self._emit()
+        self.step_index += 1
+
+    def _move_sensors(self, commands):
+        """Clamp each command to the speed limit, keep sensors in the area and off obstacles.
+
+        A move that would cross an obstacle slides along it instead; if the
+        slide crosses something too, the sensor stays put this step.
+        """
+        area, vmax = self.scenario.area, self.scenario.sensor_speed
+        norm = np.hypot(commands[:, 0], commands[:, 1])
+        scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)
+        moves = commands * scale[:, None]
+        start = self.sensors
+        target = np.clip(start + moves, 0.0, area)
+        if len(self.obstacles):
+            hits = geometry.segments_cross(start, target, self.obstacles)
+            for i in np.nonzero(hits.any(axis=1))[0]:
+                seg = self.obstacles[np.argmax(hits[i])]
+                direction = seg[2:4] - seg[0:2]
+                direction /= np.hypot(*direction)
+                slide = np.clip(start[i] + direction * np.dot(target[i] - start[i], direction), 0.0, area)
+                if geometry.segments_cross(start[i], slide, self.obstacles).any():
+                    slide = start[i]
+                target[i] = slide
+        self.sensors = target
+
+    def _move_targets(self):
+        """Straight lines in the known case; a new heading every step in the unknown case.
+
+        A target whose step would cross an obstacle bounces: its velocity is
+        mirrored about the obstacle and it keeps its place for that step.
+        Targets that leave the area are gone.
+        """
+        if not len(self.targets):
+            return
+        t = self.targets
+        if self.case == 'unknown':
+            theta = self.rng.uniform(0.0, np.pi, size=len(t))
+            speed = self.scenario.target_speed
+            wall = self.target_wall
+            t[:, 3:5] = speed * (np.cos(theta)[:, None] * self.tangent[wall]
+                                 + np.sin(theta)[:, None] * self.normal[wall])
+        start = t[:, 1:3].copy()
+        new = start + t[:, 3:5]
+        if len(self.obstacles):
+            hits = geometry.segments_cross(start, new, self.obstacles)
+            for i in np.nonzero(hits.any(axis=1))[0]:
+                seg = self.obstacles[np.argmax(hits[i])]
+                d = seg[2:4] - seg[0:2]
+                d /= np.hypot(*d)
+                v = t[i, 3:5]
+                t[i, 3:5] = 2.0 * np.dot(v, d) * d - v
+                new[i] = start[i]
+        t[:, 1:3] = new
+        area = self.scenario.area
+        inside = (new[:, 0] >= 0) & (new[:, 0] <= area) & (new[:, 1] >= 0) & (new[:, 1] <= area)
+        self.targets = t[inside]
+        self.target_wall = self.target_wall[inside]
+
+    def _move_sources(self):
+        """Unknown case: each source random-walks along its wall, reflected at the corners."""
+        if self.case != 'unknown' or self.scenario.source_speed == 0:
+            return
+        area = self.scenario.area
+        step = self.rng.uniform(-1.0, 1.0, size=len(self.source_pos)) * self.scenario.source_speed
+        pos = self.source_pos + step[:, None] * self.tangent
+        pos = np.abs(pos)
+        pos = area - np.abs(area - pos)
+        self.source_pos = pos
+
+    def _emit(self):
+        """Each source emits Poisson(lambda) targets per step.
+
+        The emission angle is uniform on [0, pi], measured into the area from
+        the source's wall; the target starts on the wall and moves at the
+        target speed.
+        """
+        counts = self.rng.poisson(self.scenario.emission_rate, size=len(self.source_pos))
+        idx = np.repeat(np.arange(len(counts)), counts)
+        if not len(idx):
+            return
+        theta = self.rng.uniform(0.0, np.pi, size=len(idx))
+        speed = self.scenario.target_speed
+        vel = speed * (np.cos(theta)[:, None] * self.tangent[idx] + np.sin(theta)[:, None] * self.normal[idx])
+        ids = self.next_id + np.arange(len(idx))
+        self.next_id += len(idx)
+        rows = np.column_stack([ids, self.source_pos[idx], vel])
+        self.targets = np.vstack([self.targets, rows])
+        self.target_wall = np.concatenate([self.target_wall, idx])
