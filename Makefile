@@ -1,0 +1,41 @@
+# Two commands do everything on a fresh machine: `make run` and `make test`.
+# Each sets up what is missing (.venv, pinned dependencies, the colcon
+# build of ros2_ws) and skips what is already done.
+
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMPS := $(VENV)/.stamps
+PKG_FILES := $(wildcard src/*/package.xml src/*/setup.py src/*/setup.cfg)
+
+.PHONY: setup run test bench experiments clean
+
+setup: $(STAMPS)/mtd $(STAMPS)/colcon
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMPS)/deps: requirements.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/mtd: pyproject.toml $(STAMPS)/deps
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $@
+
+$(STAMPS)/colcon: $(PKG_FILES) $(STAMPS)/deps
+	cd ros2_ws && AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) ../$(BIN)/colcon --log-base log build \
+		--symlink-install > log-colcon.txt 2>&1 || { cat log-colcon.txt; exit 1; }
+	@touch $@
+
+run: setup
+	$(BIN)/mtd sim --scenario standard --case known --algorithm random --runs 5
+
+test: setup
+	$(BIN)/python -m pytest -q tests
+
+bench: setup
+	$(BIN)/python benchmarks/engine_speed.py
+
+clean:
+	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

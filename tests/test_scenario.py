@@ -1,0 +1,116 @@
+"""Every kind of bad scenario file: one line naming file and field, exit code 2, no traceback."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mtd_core.scenario import ScenarioError, load_scenario, scenario_names, SCENARIO_DIR
+
+STANDARD = (SCENARIO_DIR / 'standard.yaml').read_text()
+
+
+def test_bundled_scenarios_are_the_paper_grid():
+    assert scenario_names() == sorted(['standard', 'fov75', 'fov30', 'sensors7', 'obstacles8',
+                                       'no_obstacles', 'sources4'])
+    grid = {name: load_scenario(name) for name in scenario_names()}
+    assert grid['standard'].fov == 60 and grid['standard'].n_sensors == 5
+    assert len(grid['standard'].obstacles) == 5 and grid['standard'].sources == ('top', 'left')
+    assert grid['fov75'].fov == 75 and grid['fov30'].fov == 30
+    assert grid['sensors7'].n_sensors == 7
+    assert len(grid['obstacles8'].obstacles) == 8
+    assert (grid['obstacles8'].obstacles[:5] == grid['standard'].obstacles).all()
+    assert len(grid['no_obstacles'].obstacles) == 0
+    assert len(grid['sources4'].sources) == 4
+
+
+def _replace(old, new):
+    assert old in STANDARD
+    return STANDARD.replace(old, new)
+
+
+BAD = {
+    'unknown key': (STANDARD + 'colour: blue\n', "field 'colour': unknown field"),
+    'missing field': (_replace('fov: 60.0', ''), "field 'fov': missing"),
+    'wrong type': (_replace('fov: 60.0', 'fov: wide'), "field 'fov': must be a number"),
+    'boolean as number': (_replace('steps: 1000', 'steps: true'), "field 'steps': must be a number"),
+    'negative size': (_replace('area: 600.0', 'area: -600'), "field 'area': must be positive"),
+    'zero fov': (_replace('fov: 60.0', 'fov: 0'), "field 'fov': must be positive"),
+    'fraction of steps': (_replace('steps: 1000', 'steps: 10.5'), "field 'steps': must be a whole number"),
+    'infinite rate': (_replace('emission_rate: 0.025', 'emission_rate: .inf'), "field 'emission_rate': must be finite"),
+    'rate above one': (_replace('emission_rate: 0.025', 'emission_rate: 3'), "field 'emission_rate'"),
+    'fov larger than area': (_replace('fov: 60.0', 'fov: 700'), "field 'fov': must not exceed"),
+    'sensor outside': (_replace('[540.0, 60.0]', '[640.0, 60.0]'), "field 'sensors[1]': (640.0, 60.0) is outside"),
+    'sensor not a pair': (_replace('[540.0, 60.0]', '[540.0]'), "field 'sensors[1]': must be a pair"),
+    'no sensors': (_replace('  - [60.0, 60.0]\n  - [540.0, 60.0]\n  - [60.0, 540.0]\n  - [540.0, 540.0]\n  - [300.0, 300.0]', ' []'), "field 'sensors'"),
+    'sensor on an obstacle': (_replace('''obstacles:               # random length, orientation and position, drawn from their own seed
+  count: 5
+  seed: 1
+  min_length: 40.0
+  max_length: 150.0
+  clearance: 20.0''', 'obstacles: [[300.0, 250.0, 300.0, 350.0]]'), "field 'sensors[4]': (300.0, 300.0) lies on an obstacle"),
+    'obstacle leaving the area': (_replace('  count: 5\n  seed: 1\n  min_length: 40.0\n  max_length: 150.0\n  clearance: 20.0',
+                                           '  - [10, 10, 900, 10]').replace('obstacles:               # random length, orientation and position, drawn from their own seed\n', 'obstacles:\n'),
+                                  "field 'obstacles[0]'"),
+    'zero-length obstacle': (_replace('  count: 5\n  seed: 1\n  min_length: 40.0\n  max_length: 150.0\n  clearance: 20.0',
+                                      '  - [10, 10, 10, 10]').replace('obstacles:               # random length, orientation and position, drawn from their own seed\n', 'obstacles:\n'),
+                             "field 'obstacles[0]': has zero length"),
+    'unknown obstacle option': (_replace('  count: 5', '  count: 5\n  shape: round'), "field 'obstacles.shape': unknown field"),
+    'bad wall': (_replace('sources: [top, left]', 'sources: [top, ceiling]'), "field 'sources[1]': must be one of"),
+    'wall twice': (_replace('sources: [top, left]', 'sources: [top, top]'), "field 'sources': names a wall twice"),
+    'unknown algorithm': (STANDARD + 'algorithms:\n  magic: {}\n', "field 'algorithms.magic': unknown algorithm"),
+    'unknown algorithm parameter': (STANDARD + 'algorithms:\n  random:\n    speed: 3\n', "field 'algorithms.random.speed': unknown parameter"),
+    'algorithm parameter of the wrong type': (STANDARD + 'algorithms:\n  random:\n    turn_probability: often\n',
+                                              "field 'algorithms.random.turn_probability': must be a number"),
+    'not a mapping': ('- just\n- a list\n', 'must be a YAML mapping'),
+    'not YAML': ('area: [600\nfov: 60\n', 'not valid YAML'),
+}
+
+
+@pytest.mark.parametrize('kind', sorted(BAD))
+def test_bad_scenario_is_rejected_with_a_field_message(kind, tmp_path):
+    text, expected = BAD[kind]
+    path = tmp_path / 'bad.yaml'
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(str(path))
+    message = str(err.value)
+    assert expected in message
+    assert message.startswith(str(path))
+    assert '\n' not in message
+
+
+@pytest.mark.parametrize('kind', ['unknown key', 'sensor outside', 'not YAML', 'wrong type'])
+def test_cli_prints_one_line_and_exits_2(kind, tmp_path):
+    path = tmp_path / 'bad.yaml'
+    path.write_text(BAD[kind][0])
+    proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', 'sim', '--scenario', str(path)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stdout == ''
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in proc.stderr
+    assert BAD[kind][1] in lines[0]
+
+
+def test_missing_and_unreadable_files(tmp_path):
+    with pytest.raises(ScenarioError, match='no such scenario'):
+        load_scenario(str(tmp_path / 'absent.yaml'))
+    binary = tmp_path / 'binary.yaml'
+    binary.write_bytes(b'\xff\xfe\x00\x01')
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(str(binary))
+
+
+def test_explicit_obstacles_and_overrides_load(tmp_path):
+    text = _replace('  count: 5\n  seed: 1\n  min_length: 40.0\n  max_length: 150.0\n  clearance: 20.0',
+                    '  - [100, 100, 200, 150]').replace(
+        'obstacles:               # random length, orientation and position, drawn from their own seed\n', 'obstacles:\n')
+    text += 'algorithms:\n  random:\n    turn_probability: 0.2\n'
+    path = tmp_path / 'ok.yaml'
+    path.write_text(text)
+    s = load_scenario(path)
+    assert s.obstacles.tolist() == [[100, 100, 200, 150]]
+    assert s.algorithms == {'random': {'turn_probability': 0.2}}
+    assert Path(path).read_text() == s.text

@@ -1,0 +1,44 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def mtd(*args):
+    return subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_same_seed_gives_byte_identical_output_and_another_seed_does_not():
+    args = ['sim', '--scenario', 'standard', '--case', 'unknown', '--algorithm', 'random',
+            '--runs', '2', '--steps', '300', '--warmup', '50']
+    a = mtd(*args, '--seed', '7')
+    b = mtd(*args, '--seed', '7')
+    c = mtd(*args, '--seed', '8')
+    assert a.returncode == 0, a.stderr
+    assert a.stdout == b.stdout
+    assert a.stdout != c.stdout
+
+
+def test_json_has_the_documented_keys_and_fractions_sum_to_one():
+    proc = mtd('sim', '--algorithm', 'random', '--runs', '3', '--steps', '200', '--warmup', '100', '--json')
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert {'k', 'ci95', 'A', 'runs', 'steps'} <= set(out)
+    assert len(out['k']) == 6 and out['runs'] == 3 and out['steps'] == 200
+    assert sum(out['k']) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_table_output_lists_every_k():
+    proc = mtd('sim', '--algorithm', 'stationary', '--runs', '1', '--steps', '100')
+    assert proc.returncode == 0
+    assert 'k   fraction' in proc.stdout
+    assert proc.stdout.count('\n  ') >= 7
+
+
+@pytest.mark.parametrize('bad', [['--runs', '0'], ['--steps', '-5'], ['--algorithm', 'nope'], ['--case', 'both']])
+def test_bad_arguments_exit_2(bad):
+    proc = mtd('sim', *bad)
+    assert proc.returncode == 2
+    assert 'Traceback' not in proc.stderr

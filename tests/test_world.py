@@ -1,0 +1,99 @@
+import numpy as np
+import pytest
+
+from mtd_core import geometry
+from mtd_core.scenario import load_scenario
+from mtd_core.world import World
+
+
+def _run(world, steps, commands=None):
+    positions = []
+    for _ in range(steps):
+        before = world.targets.copy()
+        sensors_before = world.sensors.copy()
+        cmd = np.zeros_like(world.sensors) if commands is None else commands(world)
+        world.advance(cmd)
+        positions.append((before, world.targets.copy(), sensors_before, world.sensors.copy()))
+    return positions
+
+
+def test_emissions_follow_lambda_per_source():
+    scenario = load_scenario('no_obstacles')
+    world = World(scenario, 'known', np.random.default_rng(0))
+    steps = 40000
+    _run(world, steps)
+    emitted = world.next_id
+    expected = steps * scenario.emission_rate * len(scenario.sources)
+    assert abs(emitted - expected) < 4 * np.sqrt(expected)
+
+
+def test_emission_angles_are_uniform_into_the_area_from_the_wall():
+    scenario = load_scenario('sources4')
+    world = World(scenario, 'known', np.random.default_rng(1))
+    angles = []
+    for _ in range(20000):
+        first_new = world.next_id
+        world.advance(np.zeros_like(world.sensors))
+        new = world.targets[world.targets[:, 0] >= first_new]
+        walls = world.target_wall[world.targets[:, 0] >= first_new]
+        for row, wall in zip(new, walls):
+            v = row[3:5] / scenario.target_speed
+            angles.append(np.arctan2(v @ world.normal[wall], v @ world.tangent[wall]))
+    angles = np.array(angles)
+    assert len(angles) > 1500
+    assert angles.min() >= 0 and angles.max() <= np.pi
+    # Uniform on [0, pi]: each quarter holds a quarter of the draws.
+    quarters = np.histogram(angles, bins=4, range=(0, np.pi))[0] / len(angles)
+    assert np.abs(quarters - 0.25).max() < 0.04
+
+
+@pytest.mark.parametrize('case', ['known', 'unknown'])
+def test_neither_targets_nor_sensors_cross_an_obstacle(case):
+    scenario = load_scenario('obstacles8')
+    world = World(scenario, case, np.random.default_rng(2))
+    rng = np.random.default_rng(9)
+    history = _run(world, 3000, commands=lambda w: rng.uniform(-5, 5, size=w.sensors.shape))
+    crossings = 0
+    moved = 0
+    for before, after, s0, s1 in history:
+        common, i0, i1 = np.intersect1d(before[:, 0], after[:, 0], return_indices=True)
+        crossings += geometry.segments_cross(before[i0, 1:3], after[i1, 1:3], scenario.obstacles).any(axis=1).sum()
+        crossings += geometry.segments_cross(s0, s1, scenario.obstacles).any(axis=1).sum()
+        moved += len(common)
+        assert (np.hypot(*(s1 - s0).T) <= scenario.sensor_speed + 1e-9).all()
+        assert ((s1 >= 0) & (s1 <= scenario.area)).all()
+    assert moved > 1000
+    assert crossings == 0
+
+
+def test_targets_leave_when_they_exit_and_known_targets_go_straight():
+    scenario = load_scenario('no_obstacles')
+    world = World(scenario, 'known', np.random.default_rng(4))
+    for before, after, _, _ in _run(world, 2000):
+        assert ((after[:, 1:3] >= 0) & (after[:, 1:3] <= scenario.area)).all()
+        common, i0, i1 = np.intersect1d(before[:, 0], after[:, 0], return_indices=True)
+        np.testing.assert_allclose(after[i1, 1:3], before[i0, 1:3] + before[i0, 3:5])
+
+
+def test_unknown_case_sources_move_along_their_walls_and_headings_change():
+    scenario = load_scenario('standard')
+    world = World(scenario, 'unknown', np.random.default_rng(5))
+    start = world.source_pos.copy()
+    history = _run(world, 500)
+    assert not np.allclose(world.source_pos, start)
+    np.testing.assert_allclose(world.source_pos[0, 1], scenario.area)   # top source stays on the top wall
+    np.testing.assert_allclose(world.source_pos[1, 0], 0.0)            # left source on the left wall
+    before, after, _, _ = history[-1]
+    common, i0, i1 = np.intersect1d(before[:, 0], after[:, 0], return_indices=True)
+    assert len(common) > 3
+    assert not np.allclose(before[i0, 3:5], after[i1, 3:5])
+
+
+def test_detection_counts_cover_every_target_once():
+    scenario = load_scenario('standard')
+    world = World(scenario, 'known', np.random.default_rng(6))
+    _run(world, 400)
+    snap = world.observe()
+    counts = snap.detection_counts()
+    assert counts.sum() == len(snap.targets)
+    assert len(counts) == scenario.n_sensors + 1
