@@ -1,0 +1,682 @@
+"""MCAP recorder and reader for ROS 2 bags.
+
+Files written here follow what rosbag2 (Jazzy) writes, so ``ros2 bag play``,
+Foxglove and ``rosbags`` accept them: header profile ``ros2``, one ``ros2msg``
+schema per type holding the full .msg text with its dependencies, ``cdr``
+channels that carry a complete ``offered_qos_profiles`` YAML, and a
+``rosbag2`` metadata record with version-9 ``serialized_metadata``.
+
+rclpy is imported only for ``rclpy.serialization`` and the generated message
+classes, so the module works without a running ROS graph (the evaluator node
+and the in-process engine both use it).
+
+Durability: a chunk reaches the file when it is full (``chunk_size``) or when
+:meth:`BagWriter.flush` is called. A writer killed with SIGKILL leaves a file
+without summary or footer; :func:`read_bag` still yields every message from
+the complete chunks and sets ``truncated``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import io
+import os
+import re
+import struct
+import sys
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any, BinaryIO, NamedTuple
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
+from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType
+from mcap.writer import LIBRARY_IDENTIFIER as _MCAP_LIBRARY
+from mcap.writer import Writer
+from mcap_ros2.decoder import DecoderFactory
+from rclpy.serialization import serialize_message
+
+__all__ = [
+    'BagError',
+    'BagMessage',
+    'BagReader',
+    'BagWriter',
+    'DEFAULT_CHUNK_SIZE',
+    'message_definition',
+    'qos_profiles_yaml',
+    'read_bag',
+    'read_metadata',
+]
+
+DEFAULT_CHUNK_SIZE = 1 << 20
+"""Uncompressed bytes after which a chunk is closed even without flush()."""
+
+PROFILE = 'ros2'
+SCHEMA_ENCODING = 'ros2msg'
+MESSAGE_ENCODING = 'cdr'
+ROSBAG2_METADATA_VERSION = 9
+
+_MAGIC = b'\x89MCAP0\r\n'
+_FRAME = struct.Struct('<BQ')
+_LIBRARY = f'mtd-bag; {_MCAP_LIBRARY}'
+_COMPRESSION = {
+    'zstd': CompressionType.ZSTD,
+    'lz4': CompressionType.LZ4,
+    'none': CompressionType.NONE,
+}
+
+
+class BagError(Exception):
+    """A file that is not a readable ROS 2 MCAP bag; the message is one line."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(' '.join(str(message).split()))
+
+
+class BagMessage(NamedTuple):
+    topic: str
+    msg_type: str
+    log_time_ns: int
+    msg: Any
+
+
+# --- message definitions ---------------------------------------------------
+
+# The same regexes and primitive set as rosbag2's message definition cache,
+# so the schema text matches what `ros2 bag record` stores. 'wstring' is
+# added: rosbag2 would look for a 'pkg/wstring' .msg and fail.
+_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_TYPE_NAME = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/(?:msg/)?([a-zA-Z][a-zA-Z0-9_]*)$')
+_PRIMITIVES = frozenset({
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
+    'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring',
+})
+_SEPARATOR = '=' * 80
+
+
+def _split_type(msg_type: str) -> tuple[str, str]:
+    match = _TYPE_NAME.match(msg_type)
+    if not match:
+        raise ValueError(f'not a ROS 2 message type name: {msg_type!r}')
+    return match.group(1), match.group(2)
+
+
+def _share_dirs(package: str) -> list[Path]:
+    """Where a package's share/ may be: the ament index, then this Python's prefix.
+
+    A pip-installed ROS is not an ament prefix unless AMENT_PREFIX_PATH says so,
+    so sys.prefix/share is the fallback.
+    """
+    dirs = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory(package)))
+    except (ImportError, KeyError, OSError, ValueError):
+        pass
+    dirs.append(Path(sys.prefix) / 'share' / package)
+    return dirs
+
+
+def _msg_text(msg_type: str) -> str:
+    package, name = _split_type(msg_type)
+    candidates = [d / 'msg' / f'{name}.msg' for d in _share_dirs(package)]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate.read_bytes().decode('utf-8')
+    raise ValueError(
+        f'no .msg file for {msg_type}; looked at {", ".join(map(str, candidates))}')
+
+
+def _dependencies(text: str, package: str) -> list[str]:
+    found = set()
+    for match in _FIELD_TYPE.finditer(text):
+        field_type = match.group(1)
+        if field_type in _PRIMITIVES:
+            continue
+        found.add(field_type if '/' in field_type else f'{package}/{field_type}')
+    return sorted(found)
+
+
+def message_definition(msg_type: str) -> str:
+    """Full ros2msg schema text for a type, built the way rosbag2 builds it.
+
+    The type's .msg text, then for each dependency, depth-first in sorted
+    order and without repeats: a newline, 80 '=', a newline, 'MSG: pkg/Type',
+    a newline and that type's .msg text.
+    """
+    seen: set[str] = set()
+
+    def expand(type_name: str, depth: int) -> str:
+        if depth <= 0:
+            raise ValueError(f'message definition of {msg_type} nests too deeply')
+        text = _msg_text(type_name)
+        parts = [text]
+        for dep in _dependencies(text, _split_type(type_name)[0]):
+            if dep not in seen:
+                seen.add(dep)
+                parts.append(f'\n{_SEPARATOR}\nMSG: {dep}\n')
+                parts.append(expand(dep, depth - 1))
+        return ''.join(parts)
+
+    return expand(msg_type, 50)
+
+
+def _message_class(msg_type: str) -> type:
+    package, name = _split_type(msg_type)
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f'no Python message class for {msg_type}: {exc}') from None
+
+
+# --- QoS ---------------------------------------------------------------------
+
+# RMW_DURATION_INFINITE, as rosbag2 records Fast DDS publishers' default
+# deadline, lifespan and lease duration.
+_INFINITE = (9223372036, 854775807)
+
+_QOS_KEYS = (
+    'history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+    'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions',
+)
+_QOS_CHOICES = {
+    'history': {'keep_last', 'keep_all', 'system_default'},
+    'reliability': {'reliable', 'best_effort', 'system_default', 'best_available'},
+    'durability': {'volatile', 'transient_local', 'system_default', 'best_available'},
+    'liveliness': {'automatic', 'manual_by_topic', 'system_default', 'best_available'},
+}
+_QOS_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
+_QOS_BASE = {
+    'history': 'keep_last',
+    'depth': 10,
+    'reliability': 'reliable',
+    'durability': 'volatile',
+    'deadline': _INFINITE,
+    'lifespan': _INFINITE,
+    'liveliness': 'automatic',
+    'liveliness_lease_duration': _INFINITE,
+    'avoid_ros_namespace_conventions': False,
+}
+_QOS_PRESETS = {
+    'reliable': {},
+    'latched': {'depth': 1, 'durability': 'transient_local'},
+    'best_effort': {'depth': 5, 'reliability': 'best_effort'},
+}
+
+
+def _duration(key: str, value: Any) -> tuple[int, int]:
+    if isinstance(value, Mapping) and set(value) == {'sec', 'nsec'}:
+        sec, nsec = value['sec'], value['nsec']
+    elif isinstance(value, tuple) and len(value) == 2:
+        sec, nsec = value
+    elif isinstance(value, int) and not isinstance(value, bool):
+        sec, nsec = divmod(value, 1_000_000_000)
+    else:
+        raise ValueError(f'QoS {key} must be {{sec, nsec}}, (sec, nsec) or int ns: {value!r}')
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in (sec, nsec)):
+        raise ValueError(f'QoS {key} must be non-negative integers: {value!r}')
+    return sec, nsec
+
+
+def _resolve_qos(qos: str | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(qos, str):
+        if qos not in _QOS_PRESETS:
+            raise ValueError(f'QoS preset must be one of {sorted(_QOS_PRESETS)}: {qos!r}')
+        overrides: Mapping[str, Any] = _QOS_PRESETS[qos]
+    else:
+        overrides = qos
+    unknown = set(overrides) - set(_QOS_KEYS)
+    if unknown:
+        raise ValueError(f'unknown QoS keys: {sorted(unknown)}')
+    profile = {**_QOS_BASE, **overrides}
+    for key, choices in _QOS_CHOICES.items():
+        if profile[key] not in choices:
+            raise ValueError(f'QoS {key} must be one of {sorted(choices)}: {profile[key]!r}')
+    depth = profile['depth']
+    if not isinstance(depth, int) or isinstance(depth, bool) or depth < 0:
+        raise ValueError(f'QoS depth must be a non-negative int: {depth!r}')
+    for key in _QOS_DURATIONS:
+        profile[key] = _duration(key, profile[key])
+    if not isinstance(profile['avoid_ros_namespace_conventions'], bool):
+        raise ValueError('QoS avoid_ros_namespace_conventions must be a bool')
+    return profile
+
+
+def qos_profiles_yaml(qos: str | Mapping[str, Any]) -> str:
+    """The ``offered_qos_profiles`` text for one publisher, as rosbag2 Jazzy dumps it.
+
+    Key order, string enum names (metadata version 9) and layout follow
+    rosbag2_storage's YAML encoder and yaml-cpp's Dump: no trailing newline.
+    """
+    p = _resolve_qos(qos)
+    lines = [
+        f"- history: {p['history']}",
+        f"  depth: {p['depth']}",
+        f"  reliability: {p['reliability']}",
+        f"  durability: {p['durability']}",
+    ]
+    for key in ('deadline', 'lifespan'):
+        lines += [f'  {key}:', f'    sec: {p[key][0]}', f'    nsec: {p[key][1]}']
+    lines.append(f"  liveliness: {p['liveliness']}")
+    lease = p['liveliness_lease_duration']
+    lines += ['  liveliness_lease_duration:', f'    sec: {lease[0]}', f'    nsec: {lease[1]}']
+    lines.append(
+        f"  avoid_ros_namespace_conventions: {str(p['avoid_ros_namespace_conventions']).lower()}")
+    return '\n'.join(lines)
+
+
+def _yaml_scalar(text: str) -> str:
+    if re.fullmatch(r'[A-Za-z0-9_][A-Za-z0-9_.\-]*', text):
+        return text
+    return '"' + text.replace('\\', '\\\\').replace('"', '\\"') + '"'
+
+
+def _rosbag2_serialized_metadata(file_name: str) -> str:
+    """The record rosbag2 writes right after the header when it opens a file.
+
+    rosbag2's MCAP reader takes the metadata version from this record; a
+    'rosbag2' record without it makes the reader parse QoS as pre-Jazzy
+    integers, which the string names above would break.
+    """
+    name = _yaml_scalar(file_name)
+    distro = _yaml_scalar(os.environ.get('ROS_DISTRO') or 'jazzy')
+    return '\n'.join([
+        f'version: {ROSBAG2_METADATA_VERSION}',
+        'storage_identifier: mcap',
+        'duration:',
+        '  nanoseconds: 0',
+        'starting_time:',
+        '  nanoseconds_since_epoch: 9223372036854775807',
+        'message_count: 0',
+        'topics_with_message_count:',
+        '  []',
+        'compression_format: ""',
+        'compression_mode: ""',
+        'relative_file_paths:',
+        f'  - {name}',
+        'files:',
+        f'  - path: {name}',
+        '    starting_time:',
+        '      nanoseconds_since_epoch: 9223372036854775807',
+        '    duration:',
+        '      nanoseconds: 0',
+        '    message_count: 0',
+        'custom_data: ~',
+        f'ros_distro: {distro}',
+    ])
+
+
+# --- writer ------------------------------------------------------------------
+
+def _check_metadata(name: Any, data: Any) -> dict[str, str]:
+    if not isinstance(name, str) or not name:
+        raise ValueError(f'metadata name must be a non-empty str: {name!r}')
+    if name == 'rosbag2':
+        raise ValueError("metadata name 'rosbag2' is reserved for rosbag2's own record")
+    if not isinstance(data, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+        raise ValueError(f'metadata {name!r} must map str to str')
+    return dict(data)
+
+
+class BagWriter:
+    """Records ROS 2 messages into one MCAP file that rosbag2 can play.
+
+    Messages go into chunks of at most ``chunk_size`` uncompressed bytes; a
+    chunk is written when full or at :meth:`flush`, so the data a crash can
+    lose is what was written since the last flush. Call flush about once per
+    simulated second. Not thread-safe.
+
+    Relies on ``mcap.writer.Writer.flush()`` (mcap 1.6), which ends the open
+    chunk and flushes the stream: the public way to force a chunk out.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        compression: str = 'zstd',
+    ) -> None:
+        if compression not in _COMPRESSION:
+            raise ValueError(f'compression must be one of {sorted(_COMPRESSION)}')
+        if not isinstance(chunk_size, int) or chunk_size <= 0:
+            raise ValueError(f'chunk_size must be a positive int: {chunk_size!r}')
+        checked = [(n, _check_metadata(n, d)) for n, d in (metadata or {}).items()]
+        self.path = Path(path)
+        self._schema_ids: dict[str, int] = {}
+        self._channels: dict[str, tuple[int, type]] = {}
+        self._sequences: dict[int, int] = {}
+        self._closed = False
+        self._file: BinaryIO = open(self.path, 'wb')
+        try:
+            self._writer = Writer(
+                self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+            self._writer.start(profile=PROFILE, library=_LIBRARY)
+            self._writer.add_metadata(
+                'rosbag2', {'serialized_metadata': _rosbag2_serialized_metadata(self.path.name)})
+            for name, data in checked:
+                self._writer.add_metadata(name, data)
+            self.flush()
+        except BaseException:
+            self._file.close()
+            raise
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ValueError(f'bag {self.path} is closed')
+
+    def add_topic(self, topic: str, msg_type: str,
+                  qos: str | Mapping[str, Any] = 'reliable') -> None:
+        """Register a topic; ``qos`` is 'latched', 'reliable', 'best_effort' or a profile dict.
+
+        A dict overrides the 'reliable' profile key by key (history, depth,
+        reliability, durability, deadline, lifespan, liveliness,
+        liveliness_lease_duration, avoid_ros_namespace_conventions).
+        """
+        self._check_open()
+        if not isinstance(topic, str) or not topic.startswith('/'):
+            raise ValueError(f'topic must be an absolute name: {topic!r}')
+        if topic in self._channels:
+            raise ValueError(f'topic {topic} is already registered')
+        qos_yaml = qos_profiles_yaml(qos)
+        cls = _message_class(msg_type)
+        schema_id = self._schema_ids.get(msg_type)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                msg_type, SCHEMA_ENCODING, message_definition(msg_type).encode())
+            self._schema_ids[msg_type] = schema_id
+        channel_id = self._writer.register_channel(
+            topic, MESSAGE_ENCODING, schema_id, {'offered_qos_profiles': qos_yaml})
+        self._channels[topic] = (channel_id, cls)
+        self._sequences[channel_id] = 0
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add a metadata record (e.g. results known only at the end of a run)."""
+        self._check_open()
+        self._writer.add_metadata(name, _check_metadata(name, data))
+
+    def write(self, topic: str, msg: Any, log_time_ns: int) -> None:
+        """Serialise a message with rclpy and add it at ``log_time_ns``."""
+        self._check_open()
+        channel_id, cls = self._channel(topic)
+        if not isinstance(msg, cls):
+            raise TypeError(f'{topic} carries {cls.__module__}.{cls.__name__}, got {type(msg)!r}')
+        self._add(channel_id, serialize_message(msg), log_time_ns)
+
+    def write_serialized(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """Add CDR bytes already in hand (e.g. from a raw subscription)."""
+        self._check_open()
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise TypeError(f'serialized data must be bytes, got {type(data)!r}')
+        channel_id, _ = self._channel(topic)
+        self._add(channel_id, bytes(data), log_time_ns)
+
+    def _channel(self, topic: str) -> tuple[int, type]:
+        try:
+            return self._channels[topic]
+        except KeyError:
+            raise ValueError(f'topic {topic} was not added with add_topic()') from None
+
+    def _add(self, channel_id: int, data: bytes, log_time_ns: int) -> None:
+        if not isinstance(log_time_ns, int) or isinstance(log_time_ns, bool) or not (
+                0 <= log_time_ns < 1 << 64):
+            raise ValueError(f'log_time_ns must be an int in [0, 2**64): {log_time_ns!r}')
+        sequence = self._sequences[channel_id]
+        self._sequences[channel_id] = (sequence + 1) & 0xFFFFFFFF
+        self._writer.add_message(
+            channel_id=channel_id, log_time=log_time_ns, data=data,
+            publish_time=log_time_ns, sequence=sequence)
+
+    def flush(self, fsync: bool = False) -> None:
+        """Write the open chunk and hand everything to the OS.
+
+        After this returns, the messages written so far survive SIGKILL of
+        this process; ``fsync=True`` also makes them survive a power loss.
+        """
+        self._check_open()
+        self._writer.flush()
+        if fsync:
+            os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+# --- reader ------------------------------------------------------------------
+
+class _Layout(NamedTuple):
+    data_end: int
+    finished: bool
+    metadata_frames: list[tuple[int, int]]
+
+
+class _BoundedView:
+    """Read-only view of a file that ends at ``limit``.
+
+    Feeding mcap's StreamReader only whole records lets its normal EndOfFile
+    mark the end of readable data instead of a half-read chunk.
+    """
+
+    def __init__(self, stream: BinaryIO, limit: int) -> None:
+        self._stream = stream
+        self._limit = limit
+        self.position = 0
+        self.exhausted = False
+
+    def read(self, size: int = -1) -> bytes:
+        remaining = self._limit - self.position
+        if size < 0 or size > remaining:
+            size = remaining
+        data = self._stream.read(size) if size > 0 else b''
+        self.position += len(data)
+        if not data:
+            self.exhausted = True
+        return data
+
+
+def _parse(record_type: Any, body: bytes) -> Any:
+    return record_type.read(ReadDataStream(io.BytesIO(body)))
+
+
+def _scan_layout(stream: BinaryIO, size: int, path: Path) -> _Layout:
+    """Walk record frames without reading chunk data.
+
+    Returns where the last complete record before the footer ends, whether
+    footer and closing magic are intact, and where the metadata records are.
+    Framing alone decides truncation; CRCs and decoding decide corruption.
+    """
+    stream.seek(0)
+    magic = stream.read(len(_MAGIC))
+    if magic != _MAGIC:
+        if not magic:
+            raise BagError(f'{path}: empty file, not an MCAP bag')
+        if _MAGIC.startswith(magic):
+            raise BagError(f'{path}: truncated inside the MCAP magic, nothing readable')
+        raise BagError(f'{path}: not an MCAP file (starts with {magic[:8]!r})')
+    position = data_end = len(_MAGIC)
+    finished = False
+    metadata_frames = []
+    while True:
+        frame = stream.read(_FRAME.size)
+        if len(frame) < _FRAME.size:
+            break
+        opcode, length = _FRAME.unpack(frame)
+        body_start = position + _FRAME.size
+        end = body_start + length
+        if opcode == 0 or end > size:
+            break
+        if position == len(_MAGIC):
+            if opcode != Opcode.HEADER:
+                raise BagError(f'{path}: MCAP data does not start with a header record')
+            try:
+                header = _parse(Header, stream.read(length))
+            except Exception as exc:
+                raise BagError(f'{path}: corrupted MCAP header: {type(exc).__name__}') from None
+            if header.profile != PROFILE:
+                raise BagError(
+                    f'{path}: MCAP profile is {header.profile!r}, not {PROFILE!r}')
+        if opcode == Opcode.FOOTER:
+            stream.seek(end)
+            finished = stream.read(len(_MAGIC)) == _MAGIC
+            break
+        if opcode == Opcode.METADATA:
+            metadata_frames.append((body_start, length))
+        position = data_end = end
+        stream.seek(end)
+    if data_end == len(_MAGIC):
+        raise BagError(f'{path}: truncated before the MCAP header, nothing readable')
+    if not finished and size > 2 * len(_MAGIC):
+        stream.seek(size - len(_MAGIC))
+        if stream.read(len(_MAGIC)) == _MAGIC:
+            raise BagError(f'{path}: corrupted MCAP, record framing breaks at byte {data_end}')
+    return _Layout(data_end, finished, metadata_frames)
+
+
+def _open_layout(path: Path) -> tuple[BinaryIO, _Layout]:
+    try:
+        stream = open(path, 'rb')
+    except OSError as exc:
+        raise BagError(f'{path}: cannot open: {exc.strerror or exc}') from None
+    try:
+        size = os.fstat(stream.fileno()).st_size
+        return stream, _scan_layout(stream, size, path)
+    except BaseException:
+        stream.close()
+        raise
+
+
+class BagReader:
+    """Iterates a bag's messages in file order, tolerating a truncated file.
+
+    The file's layout is checked on construction: a foreign or unreadable
+    file raises :class:`BagError` there. ``truncated`` is True when the
+    footer is missing (e.g. the writer was killed); iteration then stops
+    after the last complete chunk. Corrupted data raises BagError while
+    iterating, after the messages before it were yielded.
+
+    With ``raw=True`` each ``msg`` is the CDR payload (bytes) instead of an
+    mcap_ros2 decoded object, for ``rclpy.serialization.deserialize_message``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+                 raw: bool = False) -> None:
+        self.path = Path(path)
+        self.topics = None if topics is None else frozenset(topics)
+        self.raw = raw
+        stream, layout = _open_layout(self.path)
+        stream.close()
+        self._data_end = layout.data_end
+        self.truncated = not layout.finished
+
+    def __iter__(self) -> Iterator[BagMessage]:
+        with open(self.path, 'rb') as stream:
+            yield from self._messages(stream)
+
+    def _messages(self, stream: BinaryIO) -> Iterator[BagMessage]:
+        view = _BoundedView(stream, self._data_end)
+        records = StreamReader(view, validate_crcs=True).records
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        decoders: dict[int, Any] = {}
+        factory = DecoderFactory()
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except EndOfFile:
+                if view.exhausted and view.position == self._data_end:
+                    return
+                raise BagError(
+                    f'{self.path}: corrupted MCAP, data ends early near byte {view.position}'
+                ) from None
+            except Exception as exc:
+                raise BagError(
+                    f'{self.path}: corrupted MCAP near byte {view.position}: '
+                    f'{type(exc).__name__}: {exc}') from None
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                item = self._message(record, schemas, channels, decoders, factory)
+                if item is not None:
+                    yield item
+            elif isinstance(record, DataEnd):
+                return
+
+    def _message(self, record: Message, schemas: dict[int, Schema],
+                 channels: dict[int, Channel], decoders: dict[int, Any],
+                 factory: DecoderFactory) -> BagMessage | None:
+        channel = channels.get(record.channel_id)
+        if channel is None:
+            raise BagError(f'{self.path}: message on unknown channel {record.channel_id}')
+        if self.topics is not None and channel.topic not in self.topics:
+            return None
+        schema = schemas.get(channel.schema_id)
+        if schema is None:
+            raise BagError(f'{self.path}: channel {channel.topic} has no schema')
+        if self.raw:
+            return BagMessage(channel.topic, schema.name, record.log_time, record.data)
+        decoder = decoders.get(channel.id)
+        try:
+            if decoder is None:
+                decoder = factory.decoder_for(channel.message_encoding, schema)
+                if decoder is None:
+                    raise BagError(
+                        f'{self.path}: {channel.topic} is {channel.message_encoding!r}/'
+                        f'{schema.encoding!r}, not {MESSAGE_ENCODING}/{SCHEMA_ENCODING}')
+                decoders[channel.id] = decoder
+            msg = decoder(record.data)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(
+                f'{self.path}: cannot decode {schema.name} on {channel.topic} at '
+                f'{record.log_time}: {type(exc).__name__}: {exc}') from None
+        return BagMessage(channel.topic, schema.name, record.log_time, msg)
+
+
+def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+             raw: bool = False) -> BagReader:
+    """Messages of a bag as (topic, msg_type, log_time_ns, msg); see :class:`BagReader`."""
+    return BagReader(path, topics=topics, raw=raw)
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
+    """All metadata records by name (a later record of the same name wins).
+
+    Includes rosbag2's own 'rosbag2' record. Works on truncated files: the
+    records are found by walking the file, not through the summary.
+    """
+    path = Path(path)
+    stream, layout = _open_layout(path)
+    result: dict[str, dict[str, str]] = {}
+    with stream:
+        for offset, length in layout.metadata_frames:
+            stream.seek(offset)
+            try:
+                record = _parse(Metadata, stream.read(length))
+            except Exception as exc:
+                raise BagError(
+                    f'{path}: corrupted metadata record at byte {offset}: '
+                    f'{type(exc).__name__}: {exc}') from None
+            result[record.name] = dict(record.metadata)
+    return result
