@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>mtd_core</exec_depend>
+  <exec_depend>mtd_interfaces</exec_depend>
   <exec_depend>mtd_world</exec_depend>
   <exec_depend>mtd_sensor_agent</exec_depend>
   <exec_depend>mtd_evaluator</exec_depend>

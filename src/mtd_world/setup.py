@@ -17,6 +17,6 @@ setup(
     description='The mtd world node: simulated physics, targets, obstacles, clock.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': ['world = mtd_world.world_node:main'],
     },
 )

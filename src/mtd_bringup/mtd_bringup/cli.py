@@ -44,6 +44,14 @@ def build_parser():
     p = sub.add_parser('sim', help='run a scenario in-process and print the k-histogram')
     _add_run_args(p)
     p.set_defaults(func=sim.main)
+
+    from . import launch
+    p = sub.add_parser('launch', help='run the distributed system: world, evaluator, one process per agent')
+    _add_run_args(p)
+    p.add_argument('--bag', default=None, help='MCAP bag to record (default: a timestamped file under runs/)')
+    p.add_argument('--no-bag', action='store_true', help='record no bag')
+    p.add_argument('--agent-timeout', type=float, default=2.0, help='seconds the world waits for an agent')
+    p.set_defaults(func=launch.main)
     return parser
 
 

@@ -67,10 +67,15 @@ class Aggregate:
     steps: int
 
     def as_dict(self):
-        return {'k': [round(float(v), 6) for v in self.k],
-                'ci95': [round(float(v), 6) for v in self.ci95],
-                'A': round(self.A, 6), 'A_ci95': round(self.A_ci95, 6),
-                'A_norm': round(self.A_norm, 6), 'runs': self.runs, 'steps': self.steps}
+        """JSON-ready, rounded to 6 places; an interval that one run cannot give is None."""
+        return {'k': [_rounded(v) for v in self.k], 'ci95': [_rounded(v) for v in self.ci95],
+                'A': _rounded(self.A), 'A_ci95': _rounded(self.A_ci95),
+                'A_norm': _rounded(self.A_norm), 'runs': self.runs, 'steps': self.steps}
+
+
+def _rounded(value):
+    value = float(value)
+    return round(value, 6) if math.isfinite(value) else None
 
 
 def _mean_ci(values):

@@ -3,7 +3,9 @@
 A `PeerMessage` is the one thing an agent may send to the other agents. On
 DDS it travels as a `sensor_msgs/PointCloud2` whose rows are typed records
 (`ROW_FIELDS`): one SELF row (sender id, position, goal), then TARGET rows
-(target id, position, velocity) and PLAN rows (step offset, waypoint). The
+(target id, position, velocity) and PLAN rows (step offset, waypoint).
+The world's observations to the agents use the same rows, plus LIVE rows
+naming the peers whose messages the agent must wait for. The
 in-process engine encodes every message into those same rows and charges
 their exact CDR size, so both engines count bandwidth alike and the agents
 decide on bit-identical numbers.
@@ -13,7 +15,7 @@ import dataclasses
 
 import numpy as np
 
-KIND_SELF, KIND_TARGET, KIND_PLAN = 0, 1, 2
+KIND_SELF, KIND_TARGET, KIND_PLAN, KIND_LIVE = 0, 1, 2, 3
 
 #: (name, PointField datatype, byte offset): INT32 = 5, FLOAT64 = 8.
 ROW_FIELDS = (('kind', 5, 0), ('id', 5, 4), ('x', 8, 8), ('y', 8, 16), ('vx', 8, 24), ('vy', 8, 32))

@@ -1,0 +1,126 @@
+"""`mtd launch`: the distributed system on this machine, one process per node.
+
+World, evaluator and one agent per sensor, each started as `ros2 run`
+would start it, in a ROS domain of their own. The launcher waits for the
+run to end, collects the evaluator's summary, prints the k-histogram like
+`mtd sim`, and stops every process it started, Ctrl-C included.
+"""
+
+import datetime
+import json
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mtd_core import metrics
+from mtd_core.progress import Progress
+from mtd_core.scenario import load_scenario, resolve_path
+
+from .processes import DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
+from .report_format import histogram_table
+
+
+def default_bag_path(scenario, case, algorithm, run):
+    stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    return Path('runs') / f'{stamp}-{scenario}-{case}-{algorithm}-run{run}.mcap'
+
+
+def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_sensors,
+                  summary_path, bag_path, agent_timeout):
+    """(name, package, executable, node name, parameters) of every process of one run."""
+    common = {'scenario': scenario_path, 'seed': seed, 'run': run, 'use_sim_time': True}
+    world = {**common, 'case': case, 'steps': steps, 'warmup': warmup, 'agent_timeout': agent_timeout}
+    world['use_sim_time'] = False
+    evaluator = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
+                 'summary_path': str(summary_path), 'bag_path': str(bag_path or '')}
+    out = [('world', 'mtd_world', 'world', 'mtd_world', world),
+           ('evaluator', 'mtd_evaluator', 'evaluator', 'mtd_evaluator', evaluator)]
+    for i in range(n_sensors):
+        agent = {**common, 'algorithm': algorithm, 'sensor_id': i}
+        out.append((f'agent_{i}', 'mtd_sensor_agent', 'agent', f'mtd_agent_{i}', agent))
+    return out
+
+
+def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmup, bag_path,
+               agent_timeout=2.0, on_start=None, keep_logs=None, timeout=None):
+    """One distributed run; returns the evaluator's summary dict."""
+    with DomainLease() as lease, tempfile.TemporaryDirectory(prefix='mtd-launch-') as tmp:
+        env = isolated_env(lease.domain_id)
+        summary_path = Path(tmp) / 'summary.json'
+        procs = ProcessGroup(env, keep_logs or tmp)
+        total = warmup + steps
+        timeout = timeout or 120.0 + total * 0.5
+        try:
+            for name, package, exe, node_name, params in node_commands(
+                    scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors,
+                    summary_path, bag_path, agent_timeout):
+                procs.start(name, [str(resolve_executable(package, exe)), *ros_args(node_name, params)])
+            if on_start is not None:
+                on_start(lease.domain_id, procs)
+            deadline = time.monotonic() + timeout
+            while procs.children['world'].poll() is None:
+                if time.monotonic() > deadline:
+                    raise LaunchError(f'run did not finish within {timeout:.0f} s')
+                if procs.children['evaluator'].poll() not in (None, 0):
+                    raise LaunchError(f'the evaluator failed: {procs.log_tail("evaluator")}')
+                time.sleep(0.05)
+            if procs.children['world'].returncode != 0:
+                raise LaunchError(f'the world failed (exit {procs.children["world"].returncode}): '
+                                  f'{procs.log_tail("world")}')
+            if not procs.wait(['evaluator'], 30.0) or not summary_path.exists():
+                raise LaunchError(f'the evaluator wrote no summary: {procs.log_tail("evaluator")}')
+            procs.wait([n for n in procs.children if n.startswith('agent_')], 5.0)
+            return json.loads(summary_path.read_text())
+        finally:
+            procs.stop()
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args):
+    scenario = load_scenario(args.scenario)
+    scenario_path = str(resolve_path(args.scenario).resolve())
+    steps = args.steps or scenario.steps
+    warmup = scenario.warmup if args.warmup is None else args.warmup
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    summaries, dead, bags = [], [], []
+    with Progress(args.runs, label=f'launch {args.algorithm}/{args.case}') as bar:
+        for run in range(args.runs):
+            bag = None
+            if not args.no_bag:
+                bag = Path(args.bag) if args.bag else default_bag_path(scenario.name, args.case, args.algorithm, run)
+                if args.bag and args.runs > 1:
+                    bag = bag.with_name(f'{bag.stem}-run{run}{bag.suffix}')
+                bag.parent.mkdir(parents=True, exist_ok=True)
+                bags.append(str(bag))
+            try:
+                summary = launch_run(scenario, scenario_path, args.case, args.algorithm, args.seed, run,
+                                     steps, warmup, bag, agent_timeout=args.agent_timeout)
+            except LaunchError as exc:
+                print(f'mtd launch: error: {exc}', file=sys.stderr)
+                return 1
+            summaries.append(metrics.summarize_run(np.array(summary['counts']).reshape(-1, scenario.n_sensors + 1)))
+            dead.append(summary['dead'])
+            bar.advance()
+    agg = metrics.aggregate(summaries)
+    if args.json:
+        out = agg.as_dict()
+        out.update(scenario=scenario.name, case=args.case, algorithm=args.algorithm, seed=args.seed,
+                   dead=dead, bags=bags)
+        print(json.dumps(out))
+    else:
+        title = (f'{scenario.name} / {args.case} / {args.algorithm} (distributed): '
+                 f'{agg.runs} runs x {agg.steps} steps, seed {args.seed}')
+        print(histogram_table(agg, title))
+        for run, d in enumerate(dead):
+            if d:
+                print(f'  run {run}: sensors {d} stopped answering and were held stationary')
+        for bag in bags:
+            print(f'  bag: {bag}')
+    return 0

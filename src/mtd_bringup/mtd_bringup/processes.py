@@ -1,0 +1,196 @@
+"""Starting the mtd nodes as `ros2 run` would, and never leaving one behind.
+
+Executables are resolved through the ament index exactly like `ros2 run
+PKG EXE`: the package prefix from AMENT_PREFIX_PATH, then `<prefix>/lib/<PKG>/<EXE>`.
+Each run takes its own ROS_DOMAIN_ID, leased with a lock file, and keeps
+discovery on localhost, so concurrent runs and tests never hear each other.
+"""
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[3]
+WORKSPACE_INSTALL = REPO / 'ros2_ws' / 'install'
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / 'mtd-ros-domains'
+DOMAIN_IDS = range(1, 102)
+
+
+class LaunchError(Exception):
+    """The graph could not be started or did not finish; one line for the user."""
+
+
+def source_workspace(environ=None):
+    """The environment `source ros2_ws/install/setup.bash` gives, without a shell.
+
+    colcon describes each package's environment in `share/<pkg>/package.dsv`
+    (`prepend-non-duplicate;VAR;value` lines, `source;file.dsv` includes);
+    this applies them the way colcon's own setup scripts do. The Python
+    prefix joins AMENT_PREFIX_PATH so the pip-installed ROS packages are found.
+    """
+    env = dict(os.environ if environ is None else environ)
+    if WORKSPACE_INSTALL.is_dir():
+        for prefix in sorted(p for p in WORKSPACE_INSTALL.iterdir() if (p / 'share' / p.name / 'package.dsv').is_file()):
+            _apply_dsv(env, prefix, prefix / 'share' / prefix.name / 'package.dsv')
+    _prepend(env, 'AMENT_PREFIX_PATH', sys.prefix, append=True)
+    return env
+
+
+def _apply_dsv(env, prefix, dsv):
+    for line in dsv.read_text().splitlines():
+        kind, _, rest = line.partition(';')
+        if kind == 'source' and rest.endswith('.dsv'):
+            _apply_dsv(env, prefix, (prefix / rest).resolve())
+        elif kind in ('prepend-non-duplicate', 'append-non-duplicate'):
+            var, _, value = rest.partition(';')
+            value = str(prefix / value) if value and not os.path.isabs(value) else (value or str(prefix))
+            _prepend(env, var, value, append=kind.startswith('append'))
+
+
+def _prepend(env, var, value, append=False):
+    parts = [p for p in env.get(var, '').split(os.pathsep) if p and p != value]
+    env[var] = os.pathsep.join(parts + [value] if append else [value] + parts)
+
+
+def resolve_executable(package, executable, prefix_path=None):
+    """`ros2 run`'s lookup: get_package_prefix(package) / lib / package / executable."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    saved = os.environ.get('AMENT_PREFIX_PATH')
+    os.environ['AMENT_PREFIX_PATH'] = prefix_path or source_workspace()['AMENT_PREFIX_PATH']
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError:
+        raise LaunchError(f'package {package} is not in the ament index; build the workspace with `make setup`') from None
+    finally:
+        if saved is None:
+            os.environ.pop('AMENT_PREFIX_PATH', None)
+        else:
+            os.environ['AMENT_PREFIX_PATH'] = saved
+    path = Path(prefix) / 'lib' / package / executable
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise LaunchError(f'no executable {executable} in package {package} ({path})')
+    return path
+
+
+class DomainLease:
+    """Hold a ROS_DOMAIN_ID no other mtd run or test on this machine holds."""
+
+    def __init__(self, preferred=None):
+        self.preferred = preferred
+        self.domain_id = None
+        self._file = None
+
+    def __enter__(self):
+        DOMAIN_LOCKS.mkdir(parents=True, exist_ok=True)
+        ids = list(DOMAIN_IDS)
+        start = (self.preferred if self.preferred is not None else os.getpid()) % len(ids)
+        for domain_id in ids[start:] + ids[:start]:
+            f = open(DOMAIN_LOCKS / f'{domain_id}.lock', 'w')
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            self.domain_id, self._file = domain_id, f
+            return self
+        raise LaunchError(f'every ROS_DOMAIN_ID in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} is in use by other mtd runs')
+
+    def __exit__(self, *exc):
+        if self._file is not None:
+            fcntl.flock(self._file, fcntl.LOCK_UN)
+            self._file.close()
+            self._file = None
+
+
+def isolated_env(domain_id, base=None):
+    """The environment of one run's processes: its domain, localhost discovery, the sourced workspace."""
+    env = source_workspace(base)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    return env
+
+
+def ros_args(node_name, params):
+    args = ['--ros-args', '-r', f'__node:={node_name}']
+    for key, value in params.items():
+        if isinstance(value, bool):
+            value = 'true' if value else 'false'
+        elif value == '':
+            value = "''"
+        args += ['-p', f'{key}:={value}']
+    return args
+
+
+class ProcessGroup:
+    """Child processes, each in its own session, stopped together however the run ends."""
+
+    def __init__(self, env, log_dir):
+        self.env = env
+        self.log_dir = Path(log_dir)
+        self.children = {}
+        self.killed_any = False
+
+    def start(self, name, command):
+        log = open(self.log_dir / f'{name}.log', 'wb')
+        proc = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+        log.close()
+        self.children[name] = proc
+        return proc
+
+    def log_tail(self, name, lines=5):
+        try:
+            text = (self.log_dir / f'{name}.log').read_text(errors='replace').strip().splitlines()
+        except OSError:
+            return ''
+        return ' | '.join(text[-lines:])
+
+    def alive(self):
+        return {n: p for n, p in self.children.items() if p.poll() is None}
+
+    def wait(self, names, timeout):
+        deadline = time.monotonic() + timeout
+        for name in names:
+            proc = self.children[name]
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                return False
+        return True
+
+    def stop(self, grace=5.0):
+        """SIGINT every live child (rclpy shuts down cleanly on it), SIGKILL what is left."""
+        for proc in self.alive().values():
+            _signal_group(proc, signal.SIGINT)
+        deadline = time.monotonic() + grace
+        for proc in self.children.values():
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, signal.SIGKILL)
+                proc.wait()
+                self.killed_any = True
+        for proc in self.children.values():
+            _signal_group(proc, signal.SIGKILL)
+        if self.killed_any:
+            clean_shared_memory(self.env)
+
+
+def _signal_group(proc, sig):
+    try:
+        os.killpg(proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def clean_shared_memory(env):
+    """Killed Fast DDS participants leave segments in /dev/shm; `fastdds shm clean` removes them."""
+    fastdds = Path(sys.prefix) / 'bin' / 'fastdds'
+    if fastdds.exists():
+        subprocess.run([str(fastdds), 'shm', 'clean'], env=env, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, timeout=30, check=False)

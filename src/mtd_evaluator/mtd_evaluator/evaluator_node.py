@@ -1,0 +1,157 @@
+"""The evaluator: the k-histogram of every step, the bandwidth of every agent topic, the bag.
+
+It hears what the world publishes (ground truth and each sensor's
+observation), counts for each target how many sensors see it, publishes
+that histogram (which also tells the world the step is evaluated), meters
+the serialized bytes agents send, and records every topic to one MCAP bag.
+At the end of the run it writes a JSON summary for the launcher.
+"""
+
+import json
+import sys
+import time
+from functools import partial
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rclpy.task import Future
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String, UInt32MultiArray
+
+from mtd_core import bandwidth
+from mtd_core.scenario import ScenarioError, load_scenario
+from mtd_interfaces import convert, topics
+
+
+class Evaluator(Node):
+
+    def __init__(self):
+        super().__init__('mtd_evaluator')
+        scenario_name = self.declare_parameter('scenario', 'standard').value
+        steps = self.declare_parameter('steps', 0).value
+        warmup = self.declare_parameter('warmup', -1).value
+        self.summary_path = self.declare_parameter('summary_path', '').value
+        bag_path = self.declare_parameter('bag_path', '').value
+        run_info = {'case': self.declare_parameter('case', 'known').value,
+                    'algorithm': self.declare_parameter('algorithm', '').value,
+                    'seed': self.declare_parameter('seed', 1).value,
+                    'run': self.declare_parameter('run', 0).value}
+        self.scenario = load_scenario(scenario_name)
+        self.warmup = warmup if warmup >= 0 else self.scenario.warmup
+        self.steps = steps or self.scenario.steps
+        self.n = self.scenario.n_sensors
+        self.recorder = None
+        if bag_path:
+            from .recording import RunRecorder
+            self.recorder = RunRecorder(bag_path, self.scenario, {**run_info, 'steps': self.steps, 'warmup': self.warmup})
+        self.meter = bandwidth.BandwidthMeter()
+        self.counts = {}
+        self.truth = {}
+        self.seen = {}
+        self.events = []
+        self.dropped = 0
+        self.started = time.monotonic()
+        self.finished = Future()
+        self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP)
+        self.subs = [self.create_subscription(topics.message_class(msg_type), topic, partial(self.on_raw, topic),
+                                              profile, raw=True)
+                     for topic, msg_type, profile in topics.graph(self.n) if topic != topics.HISTOGRAM]
+
+    def on_raw(self, topic, data):
+        if self.recorder is not None:
+            self.recorder.write_raw(topic, data)
+        try:
+            if topic == topics.TARGETS:
+                step, targets = convert.decode_targets(deserialize_message(data, PointCloud2))
+                self.truth[step] = targets[:, 0].astype(np.int64)
+                self.try_evaluate(step)
+            elif topic.endswith('/observation'):
+                step, sensor, _, targets, _ = convert.decode_observation(deserialize_message(data, PointCloud2))
+                self.meter.add(bandwidth.WORLD_TO_AGENT, topic, sensor, len(data))
+                self.seen.setdefault(step, {})[sensor] = targets[:, 0].astype(np.int64)
+                self.try_evaluate(step)
+            elif topic.endswith('/cmd'):
+                self.meter.add(bandwidth.AGENT_TO_WORLD, topic, int(topic.split('_')[-1].split('/')[0]), len(data))
+            elif topic == topics.PEERS:
+                message = convert.decode_peer(deserialize_message(data, PointCloud2))
+                self.meter.add(bandwidth.AGENT_TO_AGENT, topic, message.sensor_id, len(data))
+            elif topic == topics.EVENTS:
+                self.on_event(deserialize_message(data, String))
+        except (convert.MessageError, ValueError, TypeError) as exc:
+            self.dropped += 1
+            self.get_logger().warning(f'dropped a message on {topic}: {exc}')
+
+    def try_evaluate(self, step):
+        seen = self.seen.get(step, {})
+        if step not in self.truth or len(seen) < self.n:
+            return
+        ids = self.truth.pop(step)
+        del self.seen[step]
+        per_target = np.zeros(len(ids), dtype=np.int64)
+        for sensor_ids in seen.values():
+            per_target += np.isin(ids, sensor_ids)
+        counts = np.bincount(per_target, minlength=self.n + 1)
+        msg = convert.histogram_msg(step, counts)
+        self.histogram_pub.publish(msg)
+        if self.recorder is not None:
+            self.recorder.write(topics.HISTOGRAM, msg, step * topics.STEP_NS)
+        if step >= self.warmup:
+            self.counts[step] = counts
+
+    def on_event(self, msg):
+        event = json.loads(msg.data)
+        if not isinstance(event, dict):
+            raise ValueError('event is not a JSON object')
+        self.events.append(event)
+        if event.get('event') == 'end' and not self.finished.done():
+            self.finish()
+
+    def finish(self):
+        measured = [self.counts[s] for s in sorted(self.counts)]
+        total_steps = self.warmup + self.steps
+        summary = {
+            'counts': [c.tolist() for c in measured],
+            'complete': len(measured) == self.steps,
+            'events': self.events,
+            'dead': sorted({e['sensor'] for e in self.events if e.get('event') == 'timeout' and 'sensor' in e}),
+            'dropped_messages': self.dropped,
+            'bandwidth': self.meter.rows(total_steps, total_steps * topics.STEP_NS / 1e9,
+                                         time.monotonic() - self.started),
+        }
+        if self.recorder is not None:
+            self.recorder.add_metadata('mtd_summary', {'complete': summary['complete'], 'dead': summary['dead'],
+                                                       'steps': len(measured)})
+        if self.summary_path:
+            with open(self.summary_path, 'w', encoding='utf-8') as f:
+                json.dump(summary, f)
+        self.finished.set_result(True)
+
+    def destroy_node(self):
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+        super().destroy_node()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Evaluator()
+        rclpy.spin_until_future_complete(node, node.finished)
+    except ScenarioError as exc:
+        print(f'mtd_evaluator: error: {exc}', file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,224 @@
+"""Between common_interfaces messages and the core's arrays, exactly and defensively.
+
+Every decoder checks what it is given and raises `MessageError` with one
+line, so a node can drop a malformed or hostile message and say why,
+instead of crashing or acting on garbage.
+"""
+
+import numpy as np
+from geometry_msgs.msg import Point, Pose, PoseArray, TwistStamped
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import ColorRGBA, MultiArrayDimension, UInt32MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from mtd_core import geometry
+from mtd_core.packets import (FRAME_ID, KIND_LIVE, KIND_SELF, KIND_TARGET, ROW_DTYPE, ROW_FIELDS,
+                              decode_rows, encode_rows)
+
+from .topics import stamp_of, step_of
+
+
+class MessageError(ValueError):
+    """A message that does not say what its topic promises."""
+
+
+def _stamp(header, step):
+    header.stamp.sec, header.stamp.nanosec = stamp_of(step)
+    header.frame_id = FRAME_ID
+
+
+def _step(header):
+    step = step_of(header.stamp)
+    if step is None:
+        raise MessageError(f'stamp {header.stamp.sec}.{header.stamp.nanosec:09d} is not on a world step')
+    return step
+
+
+def rows_to_cloud(rows, step):
+    msg = PointCloud2()
+    _stamp(msg.header, step)
+    msg.height = 1
+    msg.width = len(rows)
+    msg.fields = [PointField(name=name, offset=offset, datatype=datatype, count=1)
+                  for name, datatype, offset in ROW_FIELDS]
+    msg.is_bigendian = False
+    msg.point_step = ROW_DTYPE.itemsize
+    msg.row_step = ROW_DTYPE.itemsize * len(rows)
+    msg.data = rows.tobytes()
+    msg.is_dense = True
+    return msg
+
+
+def cloud_to_rows(msg):
+    """(step, rows) of a PointCloud2 in the mtd row layout."""
+    layout = tuple((f.name, f.datatype, f.offset, f.count) for f in msg.fields)
+    if layout != tuple((n, d, o, 1) for n, d, o in ROW_FIELDS):
+        raise MessageError('point cloud fields are not the mtd row layout (kind, id, x, y, vx, vy)')
+    if msg.is_bigendian or msg.point_step != ROW_DTYPE.itemsize:
+        raise MessageError('point cloud is big-endian or has the wrong point_step')
+    n = msg.height * msg.width
+    if len(msg.data) != n * ROW_DTYPE.itemsize or msg.row_step != msg.width * msg.point_step:
+        raise MessageError(f'point cloud data holds {len(msg.data)} bytes, not {n} rows')
+    rows = np.frombuffer(bytes(msg.data), dtype=ROW_DTYPE)
+    values = np.column_stack([rows['x'], rows['y'], rows['vx'], rows['vy']])
+    if not np.isfinite(values).all():
+        raise MessageError('point cloud holds non-finite numbers')
+    return _step(msg.header), rows
+
+
+def targets_cloud(step, targets):
+    rows = np.zeros(len(targets), dtype=ROW_DTYPE)
+    _fill_targets(rows, targets)
+    return rows_to_cloud(rows, step)
+
+
+def _fill_targets(rows, targets):
+    rows['kind'] = KIND_TARGET
+    rows['id'] = targets[:, 0]
+    rows['x'], rows['y'], rows['vx'], rows['vy'] = targets[:, 1], targets[:, 2], targets[:, 3], targets[:, 4]
+
+
+def _targets_of(rows):
+    t = rows[rows['kind'] == KIND_TARGET]
+    return np.column_stack([t['id'].astype(float), t['x'], t['y'], t['vx'], t['vy']]).reshape(-1, 5)
+
+
+def decode_targets(msg):
+    step, rows = cloud_to_rows(msg)
+    if (rows['kind'] != KIND_TARGET).any():
+        raise MessageError('target cloud holds rows that are not targets')
+    return step, _targets_of(rows)
+
+
+def observation_cloud(step, sensor_id, position, targets, live_peers):
+    """What sensor `sensor_id` gets at `step`: its pose, what it sees, whom to wait for."""
+    rows = np.zeros(1 + len(targets) + len(live_peers), dtype=ROW_DTYPE)
+    rows[0] = (KIND_SELF, sensor_id, position[0], position[1], 0.0, 0.0)
+    _fill_targets(rows[1:1 + len(targets)], targets)
+    live = rows[1 + len(targets):]
+    live['kind'] = KIND_LIVE
+    live['id'] = list(live_peers)
+    return rows_to_cloud(rows, step)
+
+
+def decode_observation(msg):
+    """(step, sensor_id, position, targets, live_peers) of an observation cloud."""
+    step, rows = cloud_to_rows(msg)
+    if len(rows) == 0 or rows[0]['kind'] != KIND_SELF or (rows['kind'][1:] == KIND_SELF).any():
+        raise MessageError('observation must start with exactly one sensor row')
+    if not np.isin(rows['kind'], (KIND_SELF, KIND_TARGET, KIND_LIVE)).all():
+        raise MessageError('observation holds rows of unknown kind')
+    position = np.array([rows[0]['x'], rows[0]['y']])
+    live = tuple(int(i) for i in rows['id'][rows['kind'] == KIND_LIVE])
+    return step, int(rows[0]['id']), position, _targets_of(rows), live
+
+
+def peer_cloud(message):
+    return rows_to_cloud(encode_rows(message), message.step)
+
+
+def decode_peer(msg):
+    step, rows = cloud_to_rows(msg)
+    try:
+        return decode_rows(rows, step)
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
+
+
+def command_msg(step, sensor_id, displacement):
+    msg = TwistStamped()
+    _stamp(msg.header, step)
+    msg.header.frame_id = f'sensor_{sensor_id}'
+    msg.twist.linear.x, msg.twist.linear.y = float(displacement[0]), float(displacement[1])
+    return msg
+
+
+def decode_command(msg):
+    """(step, displacement) of a command; non-finite or non-planar commands are refused."""
+    step = _step(msg.header)
+    t = msg.twist
+    values = (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
+    if not all(np.isfinite(values)):
+        raise MessageError('command holds non-finite numbers')
+    return step, np.array([t.linear.x, t.linear.y])
+
+
+def histogram_msg(step, counts):
+    """data[0] is the step (the layout's data_offset), then counts for k = 0 .. S."""
+    msg = UInt32MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='k', size=len(counts), stride=len(counts))]
+    msg.layout.data_offset = 1
+    msg.data = [int(step)] + [int(c) for c in counts]
+    return msg
+
+
+def decode_histogram(msg):
+    if msg.layout.data_offset != 1 or len(msg.layout.dim) != 1 or len(msg.data) != 1 + msg.layout.dim[0].size:
+        raise MessageError('histogram layout is not [step, counts k = 0..S]')
+    data = np.asarray(msg.data, dtype=np.int64)
+    return int(data[0]), data[1:]
+
+
+def obstacles_marker(segments):
+    msg = Marker()
+    msg.header.frame_id = FRAME_ID
+    msg.ns, msg.id, msg.type, msg.action = 'obstacles', 0, Marker.LINE_LIST, Marker.ADD
+    msg.pose.orientation.w = 1.0
+    msg.scale.x = 2.0
+    msg.color = ColorRGBA(r=0.1, g=0.1, b=0.1, a=1.0)
+    msg.points = [Point(x=float(x), y=float(y)) for seg in segments for x, y in (seg[0:2], seg[2:4])]
+    return msg
+
+
+def decode_obstacles(msg):
+    if msg.type != Marker.LINE_LIST or len(msg.points) % 2:
+        raise MessageError('obstacles must be a LINE_LIST marker with an even number of points')
+    coords = np.array([(p.x, p.y) for p in msg.points], dtype=float).reshape(-1, 4)
+    if not np.isfinite(coords).all():
+        raise MessageError('obstacles hold non-finite numbers')
+    return geometry.as_segments(coords)
+
+
+def pose_array(step, sensors):
+    msg = PoseArray()
+    _stamp(msg.header, step)
+    for x, y in sensors:
+        pose = Pose()
+        pose.position.x, pose.position.y = float(x), float(y)
+        pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def view_markers(step, snapshot, fov, obstacles):
+    """Sensors, their visible FOV polygons, targets and obstacles, for RViz and Foxglove."""
+    stamp = stamp_of(step)
+    out = MarkerArray()
+
+    def marker(ns, mid, kind, scale, color):
+        m = Marker()
+        m.header.frame_id = FRAME_ID
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp
+        m.ns, m.id, m.type, m.action = ns, mid, kind, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = scale
+        m.color = ColorRGBA(r=color[0], g=color[1], b=color[2], a=1.0)
+        out.markers.append(m)
+        return m
+
+    sensors = marker('sensors', 0, Marker.SPHERE_LIST, 8.0, (0.1, 0.3, 0.9))
+    sensors.points = [Point(x=float(x), y=float(y)) for x, y in snapshot.sensors]
+    targets = marker('targets', 0, Marker.SPHERE_LIST, 4.0, (0.9, 0.2, 0.1))
+    targets.points = [Point(x=float(t[1]), y=float(t[2])) for t in snapshot.targets]
+    for i, pos in enumerate(snapshot.sensors):
+        fov_line = marker('fov', i, Marker.LINE_LIST, 1.0, (0.2, 0.6, 0.2))
+        region = geometry.visible_region(pos, fov, obstacles)
+        polygons = getattr(region, 'geoms', [region])
+        for poly in polygons:
+            ring = list(poly.exterior.coords)
+            for a, b in zip(ring[:-1], ring[1:]):
+                fov_line.points += [Point(x=a[0], y=a[1]), Point(x=b[0], y=b[1])]
+    obstacle_marker = obstacles_marker(obstacles)
+    obstacle_marker.header.stamp.sec, obstacle_marker.header.stamp.nanosec = stamp
+    out.markers.append(obstacle_marker)
+    return out

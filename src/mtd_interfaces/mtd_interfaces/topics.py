@@ -1,0 +1,99 @@
+"""Every topic of the mtd graph: its name, type and QoS, in one place.
+
+The README's topic table is written from this module; the nodes, the
+recorder and the replayer all take names and profiles from here.
+"""
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Latched: late joiners (RViz, a recorder started later) still get the one message.
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Lockstep traffic: nothing may be lost, and a message sent just before its
+#: reader was matched is still delivered (transient local, a few steps deep).
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Views for people (markers, poses): reliable, volatile.
+VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: What /clock subscribers with use_sim_time expect to be compatible with.
+CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+STEP_NS = 100_000_000          # one world step is 0.1 s of sim time
+
+CLOCK_TOPIC = '/clock'
+OBSTACLES = '/mtd/obstacles'
+TARGETS = '/mtd/targets'
+SENSOR_POSES = '/mtd/sensor_poses'
+MARKERS = '/mtd/markers'
+PEERS = '/mtd/peers'
+HISTOGRAM = '/mtd/histogram'
+EVENTS = '/mtd/events'
+
+
+def observation_topic(sensor_id):
+    return f'/mtd/sensor_{sensor_id}/observation'
+
+
+def command_topic(sensor_id):
+    return f'/mtd/sensor_{sensor_id}/cmd'
+
+
+def stamp_of(step):
+    """Sim time of a step as (sec, nanosec)."""
+    ns = step * STEP_NS
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def step_of(stamp):
+    """The step a message stamp names, or None when the stamp is not on a step."""
+    ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+    if ns < 0 or ns % STEP_NS:
+        return None
+    return ns // STEP_NS
+
+
+#: (topic or pattern, type, QoS name, publisher, subscribers, what it carries)
+TABLE = (
+    (CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'CLOCK', 'world', 'all nodes (use_sim_time)', 'sim time, one tick a step'),
+    (OBSTACLES, 'visualization_msgs/msg/Marker', 'LATCHED', 'world', 'agents, evaluator', 'obstacle segments (LINE_LIST, float64)'),
+    (TARGETS, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'evaluator', 'ground truth: every target in the area (id, x, y, vx, vy)'),
+    (observation_topic('<i>'), 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'agent i, evaluator', "sensor i's pose, the targets it sees, the live peers"),
+    (command_topic('<i>'), 'geometry_msgs/msg/TwistStamped', 'LOCKSTEP', 'agent i', 'world, evaluator', 'displacement for this step (linear.x, linear.y)'),
+    (PEERS, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'agents', 'agents, evaluator', 'peer messages: pose, plan (krishna), target packets (sj)'),
+    (HISTOGRAM, 'std_msgs/msg/UInt32MultiArray', 'LOCKSTEP', 'evaluator', 'world, recorder', 'data[0] = step, then counts of targets seen by k = 0..S'),
+    (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove', 'every sensor pose'),
+    (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove', 'sensors, FOV polygons, targets, obstacles'),
+    (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'launcher, recorder', 'run events as JSON: start, agent timeouts, end'),
+)
+
+PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}
+
+
+def graph(n_sensors):
+    """Every concrete (topic, type, QoS profile) of a run with `n_sensors` sensors."""
+    out = []
+    for topic, msg_type, qos, *_ in TABLE:
+        if '<i>' in topic:
+            out += [(topic.replace('<i>', str(i)), msg_type, PROFILES[qos]) for i in range(n_sensors)]
+        else:
+            out.append((topic, msg_type, PROFILES[qos]))
+    return out
+
+
+def qos_dict(profile):
+    """A QoS profile as the bag writer's dict (rosbag2's offered_qos_profiles keys)."""
+    return {
+        'history': 'keep_last' if profile.history == HistoryPolicy.KEEP_LAST else 'keep_all',
+        'depth': profile.depth,
+        'reliability': 'reliable' if profile.reliability == ReliabilityPolicy.RELIABLE else 'best_effort',
+        'durability': 'transient_local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL else 'volatile',
+    }
+
+
+def message_class(msg_type):
+    """The Python class of 'pkg/msg/Type'."""
+    import importlib
+    package, _, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)

@@ -1,0 +1,157 @@
+"""One sensor's agent: runs the chosen algorithm on what this sensor observes.
+
+It waits for the latched obstacle map, builds its algorithm, and from then
+on answers each observation with a command. An algorithm that talks to its
+peers (positions for Parker, plans for Krishna, target packets for
+Sukhatme-Jung) publishes its message on /mtd/peers before its command, and
+decides at step t only once it holds the step t - 1 messages of every peer
+the world lists as live, so every run is deterministic.
+"""
+
+import dataclasses
+import json
+import sys
+import time
+
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String
+from visualization_msgs.msg import Marker
+
+from mtd_core.algorithms import REGISTRY, WorldInfo, make_algorithm
+from mtd_core.algorithms.base import Observation
+from mtd_core.engine import agent_rng
+from mtd_core.scenario import ScenarioError, algorithm_params, load_scenario
+from mtd_interfaces import convert, topics
+
+
+class SensorAgent(Node):
+
+    def __init__(self):
+        super().__init__('mtd_sensor_agent')
+        scenario_name = self.declare_parameter('scenario', 'standard').value
+        self.algorithm_name = self.declare_parameter('algorithm', 'random').value
+        self.sensor_id = self.declare_parameter('sensor_id', 0).value
+        self.seed = self.declare_parameter('seed', 1).value
+        self.run = self.declare_parameter('run', 0).value
+        self.peer_timeout = self.declare_parameter('peer_timeout', 2.0).value
+        if self.algorithm_name not in REGISTRY:
+            raise ScenarioError(f'parameter algorithm: unknown {self.algorithm_name!r} '
+                                f'(known: {", ".join(sorted(REGISTRY))})')
+        self.scenario = load_scenario(scenario_name)
+        if not 0 <= self.sensor_id < self.scenario.n_sensors:
+            raise ScenarioError(f'parameter sensor_id: {self.sensor_id} is not a sensor of '
+                                f'{self.scenario.name} (0 .. {self.scenario.n_sensors - 1})')
+        self.shares = bool(REGISTRY[self.algorithm_name].shares)
+        self.algorithm = None
+        self.pending = None
+        self.pending_since = None
+        self.inbox = {}
+        self.finished = Future()
+        self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED)
+        self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP)
+        self.timer = self.create_timer(0.05, self.on_timer)
+
+    def on_obstacles(self, msg):
+        if self.algorithm is not None:
+            return
+        try:
+            obstacles = convert.decode_obstacles(msg)
+        except convert.MessageError as exc:
+            self.get_logger().warning(f'dropped an obstacle map: {exc}')
+            return
+        info = dataclasses.replace(WorldInfo.from_scenario(self.scenario), obstacles=obstacles)
+        self.algorithm = make_algorithm(self.algorithm_name, self.sensor_id, info,
+                                        algorithm_params(self.scenario, self.algorithm_name),
+                                        agent_rng(self.seed, self.run, self.sensor_id))
+        if self.shares:
+            self.peer_pub = self.create_publisher(PointCloud2, topics.PEERS, topics.LOCKSTEP)
+            self.peer_sub = self.create_subscription(PointCloud2, topics.PEERS, self.on_peer, topics.LOCKSTEP)
+        self.command_pub = self.create_publisher(TwistStamped, topics.command_topic(self.sensor_id), topics.LOCKSTEP)
+        self.observation_sub = self.create_subscription(PointCloud2, topics.observation_topic(self.sensor_id),
+                                                        self.on_observation, topics.LOCKSTEP)
+        self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
+
+    def on_observation(self, msg):
+        try:
+            step, sensor_id, position, targets, live = convert.decode_observation(msg)
+        except convert.MessageError as exc:
+            self.get_logger().warning(f'dropped an observation: {exc}')
+            return
+        if sensor_id != self.sensor_id:
+            self.get_logger().warning(f'dropped an observation addressed to sensor {sensor_id}')
+            return
+        self.pending = (step, position, targets, live)
+        self.pending_since = time.monotonic()
+        self.try_decide()
+
+    def on_peer(self, msg):
+        try:
+            message = convert.decode_peer(msg)
+        except convert.MessageError as exc:
+            self.get_logger().warning(f'dropped a peer message: {exc}')
+            return
+        if message.sensor_id == self.sensor_id or not 0 <= message.sensor_id < self.scenario.n_sensors:
+            return
+        self.inbox.setdefault(message.step, {})[message.sensor_id] = message
+        self.try_decide()
+
+    def on_event(self, msg):
+        try:
+            event = json.loads(msg.data).get('event')
+        except (ValueError, AttributeError):
+            return
+        if event == 'end' and not self.finished.done():
+            self.finished.set_result(True)
+
+    def on_timer(self):
+        if self.pending is not None and time.monotonic() - self.pending_since > self.peer_timeout:
+            step = self.pending[0]
+            have = set(self.inbox.get(step - 1, {}))
+            missing = sorted(set(self.pending[3]) - have)
+            self.get_logger().error(f'step {step}: no message from peers {missing}; deciding without them')
+            self.try_decide(force=True)
+
+    def try_decide(self, force=False):
+        if self.pending is None:
+            return
+        step, position, targets, live = self.pending
+        received = self.inbox.get(step - 1, {})
+        needed = sorted(live) if self.shares else []
+        if not force and not all(j in received for j in needed):
+            return
+        self.pending = None
+        obs = Observation(step=step, sensor_id=self.sensor_id, position=position, targets=targets,
+                          peers=tuple(received[j] for j in needed if j in received))
+        displacement = self.algorithm.decide(obs)
+        message = self.algorithm.message(obs)
+        if message is not None:
+            self.peer_pub.publish(convert.peer_cloud(message))
+        self.command_pub.publish(convert.command_msg(step, self.sensor_id, displacement))
+        for old in [s for s in self.inbox if s < step]:
+            del self.inbox[old]
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SensorAgent()
+        rclpy.spin_until_future_complete(node, node.finished)
+    except ScenarioError as exc:
+        print(f'mtd_sensor_agent: error: {exc}', file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

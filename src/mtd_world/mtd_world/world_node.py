@@ -1,0 +1,194 @@
+"""The world node: owns the simulated physics and steps it in lockstep with the agents.
+
+Step t: publish /clock, the ground truth, every sensor's observation and
+the views; wait until every live agent has sent its command for t (and the
+evaluator its histogram); advance. An agent silent for `agent_timeout`
+seconds is reported on /mtd/events and is stationary from then on.
+"""
+
+import json
+import sys
+import time
+from functools import partial
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, TwistStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import String, UInt32MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from mtd_core.engine import world_rng
+from mtd_core.scenario import CASES, ScenarioError, load_scenario
+from mtd_core.world import World
+from mtd_interfaces import convert, topics
+
+
+class WorldNode(Node):
+
+    def __init__(self):
+        super().__init__('mtd_world')
+        scenario_name = self.declare_parameter('scenario', 'standard').value
+        case = self.declare_parameter('case', 'known').value
+        seed = self.declare_parameter('seed', 1).value
+        run = self.declare_parameter('run', 0).value
+        steps = self.declare_parameter('steps', 0).value
+        warmup = self.declare_parameter('warmup', -1).value
+        self.agent_timeout = self.declare_parameter('agent_timeout', 2.0).value
+        self.startup_timeout = self.declare_parameter('startup_timeout', 30.0).value
+        self.marker_period = self.declare_parameter('marker_period', 10).value
+        self.wait_for_evaluator = self.declare_parameter('wait_for_evaluator', True).value
+        if case not in CASES:
+            raise ScenarioError(f'parameter case: must be one of {", ".join(CASES)}, got {case!r}')
+        self.scenario = load_scenario(scenario_name)
+        self.total_steps = (warmup if warmup >= 0 else self.scenario.warmup) + (steps or self.scenario.steps)
+        self.world = World(self.scenario, case, world_rng(seed, run))
+        n = self.scenario.n_sensors
+
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK_TOPIC, topics.CLOCK)
+        self.obstacles_pub = self.create_publisher(Marker, topics.OBSTACLES, topics.LATCHED)
+        self.targets_pub = self.create_publisher(PointCloud2, topics.TARGETS, topics.LOCKSTEP)
+        self.poses_pub = self.create_publisher(PoseArray, topics.SENSOR_POSES, topics.VIEW)
+        self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.VIEW)
+        self.events_pub = self.create_publisher(String, topics.EVENTS, topics.LOCKSTEP)
+        self.observation_pubs = [self.create_publisher(PointCloud2, topics.observation_topic(i), topics.LOCKSTEP)
+                                 for i in range(n)]
+        self.command_subs = [self.create_subscription(TwistStamped, topics.command_topic(i),
+                                                      partial(self.on_command, i), topics.LOCKSTEP)
+                             for i in range(n)]
+        self.histogram_sub = self.create_subscription(UInt32MultiArray, topics.HISTOGRAM,
+                                                      self.on_histogram, topics.LOCKSTEP)
+        self.obstacles_pub.publish(convert.obstacles_marker(self.scenario.obstacles))
+
+        self.live = set(range(n))
+        self.answered_last = ()
+        self.commands = {}
+        self.histogram_done = False
+        self.evaluator_live = False
+        self.step_started = None
+        self.started_at = time.monotonic()
+        self.finished = Future()
+        self.timer = self.create_timer(0.02, self.on_timer)
+        self.get_logger().info(f'{self.scenario.name}/{case}: {n} sensors, {self.total_steps} steps, waiting for the graph')
+
+    def on_timer(self):
+        if self.finished.done():
+            return
+        if self.step_started is None:
+            self.wait_for_graph()
+        elif time.monotonic() - self.step_started > self.agent_timeout:
+            self.time_out()
+
+    def wait_for_graph(self):
+        missing = [i for i in self.live
+                   if self.command_subs[i].get_publisher_count() < 1
+                   or self.observation_pubs[i].get_subscription_count() < 1]
+        evaluator = self.histogram_sub.get_publisher_count() > 0 and self.targets_pub.get_subscription_count() > 0
+        waited = time.monotonic() - self.started_at
+        if (missing or (self.wait_for_evaluator and not evaluator)) and waited < self.startup_timeout:
+            return
+        for i in missing:
+            self.report('timeout', sensor=i, step=0, reason='never joined')
+            self.live.discard(i)
+        self.evaluator_live = evaluator and self.wait_for_evaluator
+        self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live))
+        self.publish_step()
+
+    def publish_step(self):
+        t = self.world.step_index
+        self.commands = {}
+        self.histogram_done = False
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = topics.stamp_of(t)
+        self.clock_pub.publish(clock)
+        snap = self.world.observe()
+        self.snapshot = snap
+        self.targets_pub.publish(convert.targets_cloud(t, snap.targets))
+        for i, pub in enumerate(self.observation_pubs):
+            peers = [j for j in self.answered_last if j != i]
+            pub.publish(convert.observation_cloud(t, i, snap.sensors[i], snap.visible_targets(i), peers))
+        self.poses_pub.publish(convert.pose_array(t, snap.sensors))
+        if self.marker_period > 0 and t % self.marker_period == 0:
+            self.markers_pub.publish(convert.view_markers(t, snap, self.scenario.fov, self.scenario.obstacles))
+        self.step_started = time.monotonic()
+
+    def on_command(self, sensor_id, msg):
+        try:
+            step, displacement = convert.decode_command(msg)
+        except convert.MessageError as exc:
+            self.get_logger().warning(f'dropped a command on {topics.command_topic(sensor_id)}: {exc}')
+            return
+        if step != self.world.step_index or sensor_id not in self.live or self.step_started is None:
+            return
+        self.commands[sensor_id] = displacement
+        self.try_advance()
+
+    def on_histogram(self, msg):
+        try:
+            step, _ = convert.decode_histogram(msg)
+        except convert.MessageError as exc:
+            self.get_logger().warning(f'dropped a histogram: {exc}')
+            return
+        if step == self.world.step_index:
+            self.histogram_done = True
+            self.try_advance()
+
+    def try_advance(self):
+        if self.finished.done() or not self.live <= set(self.commands):
+            return
+        if self.evaluator_live and not self.histogram_done:
+            return
+        self.advance()
+
+    def time_out(self):
+        for i in sorted(self.live - set(self.commands)):
+            self.report('timeout', sensor=i, step=self.world.step_index, reason=f'no command within {self.agent_timeout} s')
+            self.get_logger().error(f'sensor {i} did not answer step {self.world.step_index}: stationary from now on')
+            self.live.discard(i)
+        if self.evaluator_live and not self.histogram_done:
+            self.report('timeout', evaluator=True, step=self.world.step_index)
+            self.evaluator_live = False
+        self.advance()
+
+    def advance(self):
+        n = self.scenario.n_sensors
+        displacement = np.zeros((n, 2))
+        for i, d in self.commands.items():
+            displacement[i] = d
+        self.answered_last = tuple(sorted(self.commands))
+        self.world.advance(displacement)
+        if self.world.step_index >= self.total_steps:
+            self.report('end', steps=self.total_steps, dead=sorted(set(range(n)) - self.live))
+            self.get_logger().info(f'run finished after {self.total_steps} steps')
+            self.finished.set_result(True)
+            return
+        self.publish_step()
+
+    def report(self, event, **fields):
+        self.events_pub.publish(String(data=json.dumps({'event': event, **fields})))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = WorldNode()
+        rclpy.spin_until_future_complete(node, node.finished)
+        time.sleep(0.2)
+    except ScenarioError as exc:
+        print(f'mtd_world: error: {exc}', file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
