@@ -62,7 +62,8 @@ def decode_rows(rows, step):
     if len(rows) == 0 or rows[0]['kind'] != KIND_SELF:
         raise ValueError('peer message does not start with its sender row')
     kinds = rows['kind']
-    if not np.isin(kinds[1:], (KIND_TARGET, KIND_PLAN)).all():
+    rest = kinds[1:]
+    if not ((rest == KIND_TARGET) | (rest == KIND_PLAN)).all():
         raise ValueError('peer message has rows of unknown kind')
     values = np.column_stack([rows['x'], rows['y'], rows['vx'], rows['vy']])
     if not np.isfinite(values).all():

@@ -58,7 +58,7 @@ class Evaluator(Node):
         self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP)
         self.subs = [self.create_subscription(topics.message_class(msg_type), topic, partial(self.on_raw, topic),
                                               profile, raw=True)
-                     for topic, msg_type, profile in topics.graph(self.n) if topic != topics.HISTOGRAM]
+                     for topic, msg_type, profile in topics.graph(self.n, readers=True) if topic != topics.HISTOGRAM]
 
     def on_raw(self, topic, data):
         if self.recorder is not None:
@@ -82,7 +82,7 @@ class Evaluator(Node):
                 self.on_event(deserialize_message(data, String))
         except (convert.MessageError, ValueError, TypeError) as exc:
             self.dropped += 1
-            self.get_logger().warning(f'dropped a message on {topic}: {exc}')
+            self.get_logger().warning(f'dropped a message on {topic}: {exc}', throttle_duration_sec=5.0)
 
     def try_evaluate(self, step):
         seen = self.seen.get(step, {})

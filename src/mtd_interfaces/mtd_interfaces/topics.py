@@ -13,6 +13,13 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 #: reader was matched is still delivered (transient local, a few steps deep).
 LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: What the lockstep readers keep: deep enough that a flood of junk from a
+#: stranger cannot push a real message out before it is taken.
+LOCKSTEP_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The latched map as read: one real map must survive junk on the same topic.
+LATCHED_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Views for people (markers, poses): reliable, volatile.
 VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -69,16 +76,22 @@ TABLE = (
 )
 
 PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}
+READER_PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED_IN, 'LOCKSTEP': LOCKSTEP_IN, 'VIEW': VIEW}
 
 
-def graph(n_sensors):
-    """Every concrete (topic, type, QoS profile) of a run with `n_sensors` sensors."""
+def graph(n_sensors, readers=False):
+    """Every concrete (topic, type, QoS profile) of a run with `n_sensors` sensors.
+
+    The profiles are the publishers' (what a bag records as offered), or with
+    `readers` the deeper ones subscribers use.
+    """
+    profiles = READER_PROFILES if readers else PROFILES
     out = []
     for topic, msg_type, qos, *_ in TABLE:
         if '<i>' in topic:
-            out += [(topic.replace('<i>', str(i)), msg_type, PROFILES[qos]) for i in range(n_sensors)]
+            out += [(topic.replace('<i>', str(i)), msg_type, profiles[qos]) for i in range(n_sensors)]
         else:
-            out.append((topic, msg_type, PROFILES[qos]))
+            out.append((topic, msg_type, profiles[qos]))
     return out
 
 

@@ -52,8 +52,8 @@ class SensorAgent(Node):
         self.pending_since = None
         self.inbox = {}
         self.finished = Future()
-        self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED)
-        self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP)
+        self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED_IN)
+        self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP_IN)
         self.timer = self.create_timer(0.05, self.on_timer)
 
     def on_obstacles(self, msg):
@@ -62,7 +62,7 @@ class SensorAgent(Node):
         try:
             obstacles = convert.decode_obstacles(msg)
         except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped an obstacle map: {exc}')
+            self.get_logger().warning(f'dropped an obstacle map: {exc}', throttle_duration_sec=5.0)
             return
         info = dataclasses.replace(WorldInfo.from_scenario(self.scenario), obstacles=obstacles)
         self.algorithm = make_algorithm(self.algorithm_name, self.sensor_id, info,
@@ -70,20 +70,20 @@ class SensorAgent(Node):
                                         agent_rng(self.seed, self.run, self.sensor_id))
         if self.shares:
             self.peer_pub = self.create_publisher(PointCloud2, topics.PEERS, topics.LOCKSTEP)
-            self.peer_sub = self.create_subscription(PointCloud2, topics.PEERS, self.on_peer, topics.LOCKSTEP)
+            self.peer_sub = self.create_subscription(PointCloud2, topics.PEERS, self.on_peer, topics.LOCKSTEP_IN)
         self.command_pub = self.create_publisher(TwistStamped, topics.command_topic(self.sensor_id), topics.LOCKSTEP)
         self.observation_sub = self.create_subscription(PointCloud2, topics.observation_topic(self.sensor_id),
-                                                        self.on_observation, topics.LOCKSTEP)
+                                                        self.on_observation, topics.LOCKSTEP_IN)
         self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
 
     def on_observation(self, msg):
         try:
             step, sensor_id, position, targets, live = convert.decode_observation(msg)
         except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped an observation: {exc}')
+            self.get_logger().warning(f'dropped an observation: {exc}', throttle_duration_sec=5.0)
             return
         if sensor_id != self.sensor_id:
-            self.get_logger().warning(f'dropped an observation addressed to sensor {sensor_id}')
+            self.get_logger().warning(f'dropped an observation addressed to sensor {sensor_id}', throttle_duration_sec=5.0)
             return
         self.pending = (step, position, targets, live)
         self.pending_since = time.monotonic()
@@ -93,7 +93,7 @@ class SensorAgent(Node):
         try:
             message = convert.decode_peer(msg)
         except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a peer message: {exc}')
+            self.get_logger().warning(f'dropped a peer message: {exc}', throttle_duration_sec=5.0)
             return
         if message.sensor_id == self.sensor_id or not 0 <= message.sensor_id < self.scenario.n_sensors:
             return

@@ -58,10 +58,10 @@ class WorldNode(Node):
         self.observation_pubs = [self.create_publisher(PointCloud2, topics.observation_topic(i), topics.LOCKSTEP)
                                  for i in range(n)]
         self.command_subs = [self.create_subscription(TwistStamped, topics.command_topic(i),
-                                                      partial(self.on_command, i), topics.LOCKSTEP)
+                                                      partial(self.on_command, i), topics.LOCKSTEP_IN)
                              for i in range(n)]
         self.histogram_sub = self.create_subscription(UInt32MultiArray, topics.HISTOGRAM,
-                                                      self.on_histogram, topics.LOCKSTEP)
+                                                      self.on_histogram, topics.LOCKSTEP_IN)
         self.obstacles_pub.publish(convert.obstacles_marker(self.scenario.obstacles))
 
         self.live = set(range(n))
@@ -120,7 +120,7 @@ class WorldNode(Node):
         try:
             step, displacement = convert.decode_command(msg)
         except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a command on {topics.command_topic(sensor_id)}: {exc}')
+            self.get_logger().warning(f'dropped a command on {topics.command_topic(sensor_id)}: {exc}', throttle_duration_sec=5.0)
             return
         if step != self.world.step_index or sensor_id not in self.live or self.step_started is None:
             return
@@ -131,7 +131,7 @@ class WorldNode(Node):
         try:
             step, _ = convert.decode_histogram(msg)
         except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a histogram: {exc}')
+            self.get_logger().warning(f'dropped a histogram: {exc}', throttle_duration_sec=5.0)
             return
         if step == self.world.step_index:
             self.histogram_done = True

@@ -1,0 +1,25 @@
+"""Test-wide isolation: every DDS participant a test makes stays on localhost, in a leased domain."""
+
+import os
+
+import pytest
+
+from mtd_bringup.processes import DomainLease
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_LOCALHOST_ONLY', None)
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _own_domain():
+    """The test process itself holds a domain, so an in-process rclpy context never hears a run."""
+    with DomainLease() as lease:
+        os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
+        yield lease.domain_id
+
+
+@pytest.fixture
+def domain():
+    """A fresh leased ROS_DOMAIN_ID for one test's graph."""
+    with DomainLease() as lease:
+        yield lease.domain_id

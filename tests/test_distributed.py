@@ -1,0 +1,187 @@
+"""The distributed system over real DDS, with real processes: equivalence, faults, stops, isolation."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtd_bringup.launch import launch_run
+from mtd_bringup.processes import isolated_env, resolve_executable
+from mtd_core.algorithms import REGISTRY
+from mtd_core.engine import run_once
+from mtd_core.scenario import load_scenario, resolve_path
+
+STEPS, WARMUP = 120, 30
+ALGORITHMS = [a for a in ('krishna', 'parker', 'sj', 'random') if a in REGISTRY]
+
+
+def _sim_counts(scenario, case, algorithm, seed):
+    return run_once(scenario, case, algorithm, seed, 0, STEPS, WARMUP).counts
+
+
+def _launch(scenario_name, case, algorithm, seed, steps=STEPS, **kw):
+    scenario = load_scenario(scenario_name)
+    path = str(resolve_path(scenario_name).resolve())
+    return scenario, launch_run(scenario, path, case, algorithm, seed, 0, steps, WARMUP, None, **kw)
+
+
+@pytest.mark.parametrize('algorithm', ALGORITHMS)
+def test_distributed_run_equals_in_process_run(algorithm):
+    case = 'unknown' if algorithm == 'sj' else 'known'
+    scenario, summary = _launch('standard', case, algorithm, 3)
+    assert summary['complete'] and summary['dead'] == []
+    np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, case, algorithm, 3))
+
+
+def test_ros2_run_resolves_every_executable_through_the_ament_index():
+    for package, exe in [('mtd_world', 'world'), ('mtd_sensor_agent', 'agent'),
+                         ('mtd_evaluator', 'evaluator'), ('mtd_bringup', 'mtd')]:
+        path = resolve_executable(package, exe)
+        assert path.parts[-3:] == ('lib', package, exe)
+        assert (path.parents[2] / 'share' / 'ament_index' / 'resource_index' / 'packages' / package).exists()
+
+
+def test_a_killed_agent_is_reported_and_the_run_finishes():
+    def kill_agent_later(domain_id, procs):
+        def kill():
+            time.sleep(4.0)
+            os.killpg(procs.children['agent_2'].pid, signal.SIGKILL)
+        threading.Thread(target=kill, daemon=True).start()
+
+    scenario, summary = _launch('standard', 'known', 'random', 5, steps=2000, agent_timeout=1.0,
+                                on_start=kill_agent_later)
+    assert summary['dead'] == [2]
+    assert summary['complete'] and len(summary['counts']) == 2000
+    assert any(e.get('event') == 'timeout' and e.get('sensor') == 2 for e in summary['events'])
+
+
+def _processes_with_token(token):
+    found = []
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        try:
+            environ = Path(f'/proc/{pid}/environ').read_bytes()
+        except OSError:
+            continue
+        if f'MTD_TEST_TOKEN={token}'.encode() in environ.split(b'\0'):
+            found.append(int(pid))
+    return found
+
+
+def _mtd_launch(token, *args):
+    env = dict(os.environ, MTD_TEST_TOKEN=token)
+    return subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'launch', *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def test_sigint_stops_the_launch_and_leaves_no_process(tmp_path):
+    token = uuid.uuid4().hex
+    proc = _mtd_launch(token, '--algorithm', 'random', '--steps', '100000', '--bag', str(tmp_path / 'run.mcap'))
+    deadline = time.monotonic() + 60
+    while len(_processes_with_token(token)) < 8 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert len(_processes_with_token(token)) >= 8, 'the launch never started its nodes'
+    time.sleep(3.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert 'Traceback' not in err
+    time.sleep(0.5)
+    assert _processes_with_token(token) == []
+    assert (tmp_path / 'run.mcap').exists()
+
+
+def test_two_launches_at_once_stay_apart():
+    runs = [('parker' if 'parker' in REGISTRY else 'random', 11), ('random', 12)]
+    procs = [_mtd_launch(uuid.uuid4().hex, '--algorithm', alg, '--seed', str(seed), '--steps', str(STEPS),
+                         '--warmup', str(WARMUP), '--no-bag', '--json') for alg, seed in runs]
+    outputs = [p.communicate(timeout=300) for p in procs]
+    scenario = load_scenario('standard')
+    for (alg, seed), proc, (out, err) in zip(runs, procs, outputs):
+        assert proc.returncode == 0, err
+        result = json.loads(out)
+        sim = run_once(scenario, 'known', alg, seed, 0, STEPS, WARMUP).summary()
+        np.testing.assert_allclose(result['k'], np.round(sim.fractions, 6), atol=1e-9)
+        assert result['dead'] == [[]]
+
+
+HOSTILE = r'''
+import math, sys, time
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import String, UInt32MultiArray
+from visualization_msgs.msg import Marker
+from mtd_interfaces import topics
+
+rclpy.init()
+node = rclpy.create_node('hostile')
+pubs = {
+    'cmd': node.create_publisher(TwistStamped, topics.command_topic(0), topics.LOCKSTEP),
+    'obs': node.create_publisher(PointCloud2, topics.observation_topic(1), topics.LOCKSTEP),
+    'peers': node.create_publisher(PointCloud2, topics.PEERS, topics.LOCKSTEP),
+    'targets': node.create_publisher(PointCloud2, topics.TARGETS, topics.LOCKSTEP),
+    'events': node.create_publisher(String, topics.EVENTS, topics.LOCKSTEP),
+    'hist': node.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP),
+    'obstacles': node.create_publisher(Marker, topics.OBSTACLES, topics.LATCHED),
+}
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    nan = TwistStamped(); nan.twist.linear.x = math.nan; nan.header.stamp.sec = 1
+    off = TwistStamped(); off.header.stamp.nanosec = 12345; off.twist.linear.x = 100.0
+    pubs['cmd'].publish(nan); pubs['cmd'].publish(off)
+    cloud = PointCloud2(); cloud.width = 3; cloud.data = bytes(7)
+    cloud.fields = [PointField(name='x', offset=0, datatype=7, count=1)]
+    for key in ('obs', 'peers', 'targets'):
+        pubs[key].publish(cloud)
+    pubs['events'].publish(String(data='{not json'))
+    pubs['events'].publish(String(data='[1, 2]'))
+    h = UInt32MultiArray(); h.data = [1, 2, 3]
+    pubs['hist'].publish(h)
+    m = Marker(); m.type = Marker.SPHERE; pubs['obstacles'].publish(m)
+    time.sleep(0.01)
+node.destroy_node()
+rclpy.try_shutdown()
+'''
+
+
+@pytest.mark.parametrize('algorithm', [a for a in ('sj', 'random') if a in REGISTRY][:1])
+def test_malformed_and_hostile_messages_on_every_topic_are_dropped(algorithm, tmp_path):
+    script = tmp_path / 'hostile.py'
+    script.write_text(HOSTILE)
+    hostile = []
+
+    def start_hostile(domain_id, procs):
+        hostile.append(subprocess.Popen([sys.executable, str(script), '12'], env=isolated_env(domain_id),
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+
+    try:
+        scenario, summary = _launch('standard', 'unknown', algorithm, 4, on_start=start_hostile)
+    finally:
+        for p in hostile:
+            p.kill()
+            p.wait()
+    assert summary['complete'] and summary['dead'] == []
+    assert summary['dropped_messages'] > 0
+    np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, 'unknown', algorithm, 4))
+
+
+def test_a_node_with_a_bad_scenario_exits_2_with_one_line(tmp_path, domain):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('area: -1\n')
+    for package, exe in [('mtd_world', 'world'), ('mtd_sensor_agent', 'agent'), ('mtd_evaluator', 'evaluator')]:
+        proc = subprocess.run([str(resolve_executable(package, exe)), '--ros-args', '-p', f'scenario:={bad}'],
+                              env=isolated_env(domain), capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2, (exe, proc.stderr)
+        lines = [l for l in proc.stderr.splitlines() if l.strip()]
+        assert len(lines) == 1 and 'Traceback' not in proc.stderr, proc.stderr
+        assert str(bad) in lines[0]
