@@ -1,10 +1,14 @@
 """The algorithm registry: one module per algorithm, one name each."""
 
 from .base import Algorithm, Observation, WorldInfo
+from .krishna import Krishna
+from .local import Local
+from .parker import Parker
 from .random_walk import RandomWalk
+from .sj import SukhatmeJung
 from .stationary import Stationary
 
-REGISTRY = {cls.name: cls for cls in (Stationary, RandomWalk)}
+REGISTRY = {cls.name: cls for cls in (Stationary, RandomWalk, Krishna, Parker, Local, SukhatmeJung)}
 
 #: The three compared in the paper, in its order; the rest are baselines.
 PAPER_ALGORITHMS = ('krishna', 'parker', 'sj')
