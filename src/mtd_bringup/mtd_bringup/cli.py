@@ -5,9 +5,7 @@ import sys
 
 from mtd_core.scenario import CASES, ScenarioError
 
-
-class UsageError(Exception):
-    """Bad input on the command line or in a file; printed as one line, exit 2."""
+from .errors import UsageError
 
 
 def _add_run_args(p, runs_default=1):
@@ -44,6 +42,20 @@ def build_parser():
     p = sub.add_parser('sim', help='run a scenario in-process and print the k-histogram')
     _add_run_args(p)
     p.set_defaults(func=sim.main)
+
+    from . import experiments
+    p = sub.add_parser('experiments', help="rerun the paper's grid of configs, cases and algorithms")
+    p.add_argument('--out', default='out/experiments', help='folder for runs.jsonl, tables and plots')
+    p.add_argument('--runs', type=_positive_int, default=50)
+    p.add_argument('--steps', type=_positive_int, default=1000, help='measured steps per run')
+    p.add_argument('--warmup', type=_non_negative_int, default=300)
+    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--jobs', type=_positive_int, default=None, help='worker processes (default: every core)')
+    p.add_argument('--configs', nargs='+', choices=experiments.CONFIGS, default=None)
+    p.add_argument('--cases', nargs='+', choices=CASES, default=None)
+    p.add_argument('--algorithms', nargs='+', default=None, help='default: krishna parker sj')
+    p.add_argument('--baselines', action='store_true', help='add random, stationary and local')
+    p.set_defaults(func=experiments.main)
 
     from . import launch
     p = sub.add_parser('launch', help='run the distributed system: world, evaluator, one process per agent')

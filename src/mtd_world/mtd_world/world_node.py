@@ -96,6 +96,7 @@ class WorldNode(Node):
             self.live.discard(i)
         self.evaluator_live = evaluator and self.wait_for_evaluator
         self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live))
+        self.stepping_since = time.monotonic()
         self.publish_step()
 
     def publish_step(self):
@@ -162,7 +163,8 @@ class WorldNode(Node):
         self.answered_last = tuple(sorted(self.commands))
         self.world.advance(displacement)
         if self.world.step_index >= self.total_steps:
-            self.report('end', steps=self.total_steps, dead=sorted(set(range(n)) - self.live))
+            self.report('end', steps=self.total_steps, dead=sorted(set(range(n)) - self.live),
+                        wall_s=round(time.monotonic() - self.stepping_since, 6))
             self.get_logger().info(f'run finished after {self.total_steps} steps')
             self.finished.set_result(True)
             return

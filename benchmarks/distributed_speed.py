@@ -1,0 +1,78 @@
+"""Distributed speed: steps/s of the standard scenario per algorithm beside the bare
+5-agent lockstep ping-pong over the same DDS, measured in the same run, and the
+resident memory of each agent process.
+
+    .venv/bin/python benchmarks/distributed_speed.py [--steps 1000] [--bag]
+"""
+
+import argparse
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from pingpong import bare_rate  # noqa: E402
+
+from mtd_bringup.launch import launch_run  # noqa: E402
+from mtd_core.scenario import load_scenario, resolve_path  # noqa: E402
+
+
+def rss_mib(pid):
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def measure(algorithm, case, steps, warmup, bag):
+    scenario = load_scenario('standard')
+    peak = {}
+    stop = threading.Event()
+
+    def sample(domain_id, procs):
+        def loop():
+            while not stop.is_set():
+                for name, proc in procs.children.items():
+                    peak[name] = max(peak.get(name, 0.0), rss_mib(proc.pid))
+                time.sleep(0.5)
+        threading.Thread(target=loop, daemon=True).start()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        bag_path = Path(tmp) / 'run.mcap' if bag else None
+        summary = launch_run(scenario, str(resolve_path('standard').resolve()), case, algorithm, 1, 0,
+                             steps, warmup, bag_path, on_start=sample)
+        bag_size = bag_path.stat().st_size if bag else 0
+    stop.set()
+    end = next(e for e in summary['events'] if e.get('event') == 'end')
+    agents = [v for k, v in peak.items() if k.startswith('agent_')]
+    return (steps + warmup) / end['wall_s'], sum(agents) / len(agents), peak.get('world', 0), peak.get('evaluator', 0), bag_size
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--steps', type=int, default=1000)
+    parser.add_argument('--warmup', type=int, default=300)
+    parser.add_argument('--bag', action='store_true', help='also measure with the MCAP recorder on')
+    parser.add_argument('--algorithms', nargs='+', default=['krishna', 'parker', 'sj'])
+    args = parser.parse_args()
+    bare = bare_rate(5, 3000)
+    print(f'bare 5-agent lockstep ping-pong (std_msgs/UInt64, reliable): {bare:.0f} ticks/s')
+    print(f'{"algorithm":<9} {"case":<8} {"bag":<4} {"steps/s":>8} {"ratio":>6} {"agent MiB":>10} {"world MiB":>10} {"eval MiB":>9} {"bag KB/1000 steps":>18}')
+    for algorithm in args.algorithms:
+        for bag in ([False, True] if args.bag else [False]):
+            case = 'unknown' if algorithm == 'sj' else 'known'
+            rate, agent, world, evaluator, size = measure(algorithm, case, args.steps, args.warmup, bag)
+            per_k = size / (args.steps + args.warmup) * 1000 / 1000 if bag else 0
+            print(f'{algorithm:<9} {case:<8} {"yes" if bag else "no":<4} {rate:8.0f} {rate / bare:6.2f} '
+                  f'{agent:10.0f} {world:10.0f} {evaluator:9.0f} {per_k:18.0f}')
+    print(f'ping-pong again after the runs: {bare_rate(5, 3000):.0f} ticks/s')
+
+
+if __name__ == '__main__':
+    main()

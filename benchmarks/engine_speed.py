@@ -1,0 +1,98 @@
+"""In-process speed: steps/s and runs/s per algorithm, Krishna's planning time against T,
+and the projected time of the full experiment grid on this machine.
+
+    .venv/bin/python benchmarks/engine_speed.py [--runs 2] [--steps 1000]
+"""
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from mtd_core import engine
+from mtd_core.algorithms import REGISTRY
+from mtd_core.algorithms.base import Observation
+from mtd_core.scenario import load_scenario
+
+CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles', 'sources4')
+
+
+def time_runs(scenario, case, algorithm, runs, steps, warmup):
+    start = time.perf_counter()
+    for r in range(runs):
+        engine.run_once(scenario, case, algorithm, seed=1, run=r, steps=steps, warmup=warmup)
+    elapsed = time.perf_counter() - start
+    return elapsed / runs, (steps + warmup) * runs / elapsed
+
+
+def krishna_planning_time(scenario, horizons, steps=150):
+    """Mean decide() time of one Krishna sensor per step, against the horizon T."""
+    out = []
+    for horizon in horizons:
+        scenario_t = scenario.__class__(**{**scenario.__dict__,
+                                           'algorithms': {**scenario.algorithms, 'krishna': {'horizon': horizon}}})
+        agents = engine.make_agents(scenario_t, 'krishna', 1, 0)
+        world = engine.World(scenario_t, 'known', engine.world_rng(1, 0))
+        spent, calls = 0.0, 0
+        inbox = []
+        for t in range(steps):
+            snap = world.observe()
+            commands, outbox = np.zeros((scenario.n_sensors, 2)), []
+            for i, agent in enumerate(agents):
+                obs = Observation(t, i, snap.sensors[i], snap.visible_targets(i),
+                                  tuple(m for m in inbox if m.sensor_id != i))
+                t0 = time.perf_counter()
+                commands[i] = agent.decide(obs)
+                if t >= 20:
+                    spent += time.perf_counter() - t0
+                    calls += 1
+                msg = agent.message(obs)
+                if msg is not None:
+                    outbox.append(msg)
+            inbox = engine.transmit(outbox)
+            world.advance(commands)
+        out.append((horizon, spent / calls * 1e6))
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--runs', type=int, default=2)
+    parser.add_argument('--steps', type=int, default=1000)
+    parser.add_argument('--warmup', type=int, default=300)
+    args = parser.parse_args()
+    scenario = load_scenario('standard')
+    algorithms = [a for a in ('stationary', 'random', 'local', 'parker', 'sj', 'krishna') if a in REGISTRY]
+    print(f'In-process engine, standard scenario, {args.runs} runs x ({args.warmup} + {args.steps}) steps, one core')
+    print(f'{"algorithm":<11} {"case":<8} {"s/run":>7} {"steps/s":>9} {"runs/s":>7}')
+    per_run = {}
+    for algorithm in algorithms:
+        for case in ('known', 'unknown'):
+            seconds, rate = time_runs(scenario, case, algorithm, args.runs, args.steps, args.warmup)
+            per_run[(algorithm, case)] = seconds
+            print(f'{algorithm:<11} {case:<8} {seconds:7.2f} {rate:9.0f} {1 / seconds:7.3f}')
+    base = per_run[('stationary', 'known')]
+    print('\nratio to the stationary baseline (world stepping and metrics alone):')
+    for (algorithm, case), seconds in per_run.items():
+        print(f'  {algorithm:<11} {case:<8} x{seconds / base:5.2f}')
+
+    if 'krishna' in REGISTRY:
+        print('\nKrishna: mean decide() time per sensor per step against the horizon T')
+        for horizon, micros in krishna_planning_time(scenario, (2, 4, 6, 8, 10)):
+            print(f'  T = {horizon:<3d} {micros:8.0f} us')
+
+    paper = [a for a in ('krishna', 'parker', 'sj') if a in REGISTRY]
+    cores = os.cpu_count() or 1
+    per_config = {}
+    for config in CONFIGS:
+        sc = load_scenario(config)
+        per_config[config] = sum(time_runs(sc, case, a, 1, args.steps, args.warmup)[0]
+                                 for a in paper for case in ('known', 'unknown'))
+    grid = 50 * sum(per_config.values()) / cores
+    print(f'\nprojected full grid (7 configs x 2 cases x {len(paper)} algorithms x 50 runs) on {cores} cores: '
+          f'{grid / 60:.1f} min (one run of each measured; target < 15 min)')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,64 @@
+"""Plots a person can read: k-histograms per config, and sensor trails like the paper's Figs. 2a-2c."""
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mtd_core import geometry  # noqa: E402
+from mtd_core.engine import run_once  # noqa: E402
+
+COLORS = {'krishna': '#1f77b4', 'parker': '#ff7f0e', 'sj': '#2ca02c', 'random': '#7f7f7f',
+          'stationary': '#bcbd22', 'local': '#9467bd'}
+
+
+def k_histograms(rows, configs, path):
+    configs = [c for c in configs if any(r['config'] == c for r in rows)]
+    fig, axes = plt.subplots(len(configs), 2, figsize=(10, 2.6 * len(configs)), squeeze=False, sharey=True)
+    for i, config in enumerate(configs):
+        for j, case in enumerate(('known', 'unknown')):
+            ax = axes[i][j]
+            sub = [r for r in rows if r['config'] == config and r['case'] == case]
+            width = 0.8 / max(len(sub), 1)
+            for n, r in enumerate(sub):
+                values = [r['k0'], r['k1'], r['k2'], r['k3'] + r['k4plus']]
+                ax.bar(np.arange(4) + n * width, values, width, label=r['algorithm'],
+                       color=COLORS.get(r['algorithm']))
+            ax.set_xticks(np.arange(4) + 0.4 - width / 2, ['k=0', 'k=1', 'k=2', 'k≥3'])
+            ax.set_title(f'{config} / {case}', fontsize=9)
+            ax.set_ylim(0, 1)
+            if i == 0 and j == 0:
+                ax.legend(fontsize=8)
+    fig.supylabel('fraction of targets in the area')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def draw_scene(ax, area, fov, obstacles, trails, targets, title):
+    for seg in obstacles:
+        ax.plot([seg[0], seg[2]], [seg[1], seg[3]], color='black', lw=2.5)
+    for i in range(trails.shape[1]):
+        ax.plot(trails[:, i, 0], trails[:, i, 1], lw=1.0)
+        ax.plot(trails[-1, i, 0], trails[-1, i, 1], 's', ms=6, color='tab:blue')
+        region = geometry.visible_region(trails[-1, i], fov, obstacles)
+        for poly in getattr(region, 'geoms', [region]):
+            ax.fill(*poly.exterior.xy, color='tab:blue', alpha=0.15, lw=0)
+    if len(targets):
+        ax.plot(targets[:, 1], targets[:, 2], 'o', ms=3, color='tab:red')
+    ax.set_xlim(0, area)
+    ax.set_ylim(0, area)
+    ax.set_aspect('equal')
+    ax.set_title(title, fontsize=9)
+
+
+def trails_snapshot(scenario, case, algorithm, seed, path, steps=400):
+    """The last `steps` steps of sensor trails, the obstacles and the targets at the end."""
+    result = run_once(scenario, case, algorithm, seed, 0, steps=steps, keep_trails=True)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    draw_scene(ax, scenario.area, scenario.fov, scenario.obstacles, result.trails, result.last.targets,
+               f'{algorithm}, {case} case: sensor trails over {steps} steps')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
