@@ -71,7 +71,7 @@ services:
       -p run:=${MTD_RUN:-0}
       -p steps:=${MTD_STEPS:-0}
       -p warmup:=${MTD_WARMUP:--1}
-      -p agent_timeout:=${MTD_AGENT_TIMEOUT:-2.0}
+      -p agent_timeout:=${MTD_AGENT_TIMEOUT:-5.0}
       -p use_sim_time:=false
 
   evaluator:

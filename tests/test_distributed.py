@@ -37,7 +37,7 @@ def _launch(scenario_name, case, algorithm, seed, steps=STEPS, **kw):
 def test_distributed_run_equals_in_process_run(algorithm):
     case = 'unknown' if algorithm == 'sj' else 'known'
     scenario, summary = _launch('standard', case, algorithm, 3)
-    assert summary['complete'] and summary['dead'] == []
+    assert summary['complete'] and summary['dead'] == [], summary['events']
     np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, case, algorithm, 3))
 
 

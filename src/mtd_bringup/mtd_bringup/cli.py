@@ -62,8 +62,11 @@ def build_parser():
     _add_run_args(p)
     p.add_argument('--bag', default=None, help='MCAP bag to record (default: a timestamped file under runs/)')
     p.add_argument('--no-bag', action='store_true', help='record no bag')
-    p.add_argument('--agent-timeout', type=float, default=2.0, help='seconds the world waits for an agent')
+    p.add_argument('--agent-timeout', type=float, default=5.0, help='seconds the world waits for an agent')
     p.set_defaults(func=launch.main)
+
+    from . import bandwidth
+    bandwidth.add_parser(sub)
     return parser
 
 

@@ -46,7 +46,7 @@ def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
 
 
 def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmup, bag_path,
-               agent_timeout=2.0, on_start=None, keep_logs=None, timeout=None):
+               agent_timeout=5.0, on_start=None, keep_logs=None, timeout=None):
     """One distributed run; returns the evaluator's summary dict."""
     with DomainLease() as lease, tempfile.TemporaryDirectory(prefix='mtd-launch-') as tmp:
         env = isolated_env(lease.domain_id)

@@ -18,7 +18,6 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
-from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String, UInt32MultiArray
 
 from mtd_core import bandwidth
@@ -65,18 +64,18 @@ class Evaluator(Node):
             self.recorder.write_raw(topic, data)
         try:
             if topic == topics.TARGETS:
-                step, targets = convert.decode_targets(deserialize_message(data, PointCloud2))
+                step, targets = convert.decode_targets(data)
                 self.truth[step] = targets[:, 0].astype(np.int64)
                 self.try_evaluate(step)
             elif topic.endswith('/observation'):
-                step, sensor, _, targets, _ = convert.decode_observation(deserialize_message(data, PointCloud2))
+                step, sensor, _, targets, _ = convert.decode_observation(data)
                 self.meter.add(bandwidth.WORLD_TO_AGENT, topic, sensor, len(data))
                 self.seen.setdefault(step, {})[sensor] = targets[:, 0].astype(np.int64)
                 self.try_evaluate(step)
             elif topic.endswith('/cmd'):
                 self.meter.add(bandwidth.AGENT_TO_WORLD, topic, int(topic.split('_')[-1].split('/')[0]), len(data))
             elif topic == topics.PEERS:
-                message = convert.decode_peer(deserialize_message(data, PointCloud2))
+                message = convert.decode_peer(data)
                 self.meter.add(bandwidth.AGENT_TO_AGENT, topic, message.sensor_id, len(data))
             elif topic == topics.EVENTS:
                 self.on_event(deserialize_message(data, String))

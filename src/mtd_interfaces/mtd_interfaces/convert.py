@@ -1,12 +1,14 @@
 """Between common_interfaces messages and the core's arrays, exactly and defensively.
 
+The lockstep messages travel as serialized CDR (`cdr.py`): encoders return
+bytes to publish, decoders take the bytes a raw subscription hands over.
 Every decoder checks what it is given and raises `MessageError` with one
 line, so a node can drop a malformed or hostile message and say why,
 instead of crashing or acting on garbage.
 """
 
 import numpy as np
-from geometry_msgs.msg import Point, Pose, PoseArray, TwistStamped
+from geometry_msgs.msg import Point, Pose, PoseArray
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, MultiArrayDimension, UInt32MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
@@ -15,6 +17,7 @@ from mtd_core import geometry
 from mtd_core.packets import (FRAME_ID, KIND_LIVE, KIND_SELF, KIND_TARGET, ROW_DTYPE, ROW_FIELDS,
                               decode_rows, encode_rows)
 
+from . import cdr
 from .topics import stamp_of, step_of
 
 
@@ -49,8 +52,37 @@ def rows_to_cloud(rows, step):
     return msg
 
 
+def cloud_rows(data):
+    """(step, rows) of serialized PointCloud2 bytes in the mtd row layout."""
+    fast = cdr.decode_cloud(data)
+    if fast is None:
+        try:
+            return cloud_to_rows(cdr.slow_cloud(data))
+        except ValueError as exc:
+            raise MessageError(str(exc)) from None
+    sec, nanosec, rows = fast
+    step = step_of(_Stamp(sec, nanosec))
+    if step is None:
+        raise MessageError(f'stamp {sec}.{nanosec:09d} is not on a world step')
+    values = np.column_stack([rows['x'], rows['y'], rows['vx'], rows['vy']])
+    if not np.isfinite(values).all():
+        raise MessageError('point cloud holds non-finite numbers')
+    return step, rows
+
+
+class _Stamp:
+    __slots__ = ('sec', 'nanosec')
+
+    def __init__(self, sec, nanosec):
+        self.sec, self.nanosec = sec, nanosec
+
+
+def _cloud_bytes(rows, step):
+    return cdr.encode_cloud(rows, *stamp_of(step))
+
+
 def cloud_to_rows(msg):
-    """(step, rows) of a PointCloud2 in the mtd row layout."""
+    """(step, rows) of a PointCloud2 message object in the mtd row layout."""
     layout = tuple((f.name, f.datatype, f.offset, f.count) for f in msg.fields)
     if layout != tuple((n, d, o, 1) for n, d, o in ROW_FIELDS):
         raise MessageError('point cloud fields are not the mtd row layout (kind, id, x, y, vx, vy)')
@@ -69,7 +101,7 @@ def cloud_to_rows(msg):
 def targets_cloud(step, targets):
     rows = np.zeros(len(targets), dtype=ROW_DTYPE)
     _fill_targets(rows, targets)
-    return rows_to_cloud(rows, step)
+    return _cloud_bytes(rows, step)
 
 
 def _fill_targets(rows, targets):
@@ -83,8 +115,8 @@ def _targets_of(rows):
     return np.column_stack([t['id'].astype(float), t['x'], t['y'], t['vx'], t['vy']]).reshape(-1, 5)
 
 
-def decode_targets(msg):
-    step, rows = cloud_to_rows(msg)
+def decode_targets(data):
+    step, rows = cloud_rows(data)
     if (rows['kind'] != KIND_TARGET).any():
         raise MessageError('target cloud holds rows that are not targets')
     return step, _targets_of(rows)
@@ -98,12 +130,12 @@ def observation_cloud(step, sensor_id, position, targets, live_peers):
     live = rows[1 + len(targets):]
     live['kind'] = KIND_LIVE
     live['id'] = list(live_peers)
-    return rows_to_cloud(rows, step)
+    return _cloud_bytes(rows, step)
 
 
-def decode_observation(msg):
+def decode_observation(data):
     """(step, sensor_id, position, targets, live_peers) of an observation cloud."""
-    step, rows = cloud_to_rows(msg)
+    step, rows = cloud_rows(data)
     if len(rows) == 0 or rows[0]['kind'] != KIND_SELF or (rows['kind'][1:] == KIND_SELF).any():
         raise MessageError('observation must start with exactly one sensor row')
     if not np.isin(rows['kind'], (KIND_SELF, KIND_TARGET, KIND_LIVE)).all():
@@ -114,11 +146,11 @@ def decode_observation(msg):
 
 
 def peer_cloud(message):
-    return rows_to_cloud(encode_rows(message), message.step)
+    return _cloud_bytes(encode_rows(message), message.step)
 
 
-def decode_peer(msg):
-    step, rows = cloud_to_rows(msg)
+def decode_peer(data):
+    step, rows = cloud_rows(data)
     try:
         return decode_rows(rows, step)
     except ValueError as exc:
@@ -126,21 +158,22 @@ def decode_peer(msg):
 
 
 def command_msg(step, sensor_id, displacement):
-    msg = TwistStamped()
-    _stamp(msg.header, step)
-    msg.header.frame_id = f'sensor_{sensor_id}'
-    msg.twist.linear.x, msg.twist.linear.y = float(displacement[0]), float(displacement[1])
-    return msg
+    """TwistStamped bytes: the displacement in linear.x, linear.y, stamped with the step."""
+    return cdr.encode_twist(*stamp_of(step), f'sensor_{sensor_id}', float(displacement[0]), float(displacement[1]))
 
 
-def decode_command(msg):
-    """(step, displacement) of a command; non-finite or non-planar commands are refused."""
-    step = _step(msg.header)
-    t = msg.twist
-    values = (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z)
+def decode_command(data):
+    """(step, displacement) of command bytes; non-finite commands are refused."""
+    try:
+        sec, nanosec, values = cdr.decode_twist(data)
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
+    step = step_of(_Stamp(sec, nanosec))
+    if step is None:
+        raise MessageError(f'stamp {sec}.{nanosec:09d} is not on a world step')
     if not all(np.isfinite(values)):
         raise MessageError('command holds non-finite numbers')
-    return step, np.array([t.linear.x, t.linear.y])
+    return step, np.array(values[:2])
 
 
 def histogram_msg(step, counts):

@@ -38,7 +38,7 @@ class SensorAgent(Node):
         self.sensor_id = self.declare_parameter('sensor_id', 0).value
         self.seed = self.declare_parameter('seed', 1).value
         self.run = self.declare_parameter('run', 0).value
-        self.peer_timeout = self.declare_parameter('peer_timeout', 2.0).value
+        self.peer_timeout = self.declare_parameter('peer_timeout', 5.0).value
         if self.algorithm_name not in REGISTRY:
             raise ScenarioError(f'parameter algorithm: unknown {self.algorithm_name!r} '
                                 f'(known: {", ".join(sorted(REGISTRY))})')
@@ -70,10 +70,11 @@ class SensorAgent(Node):
                                         agent_rng(self.seed, self.run, self.sensor_id))
         if self.shares:
             self.peer_pub = self.create_publisher(PointCloud2, topics.PEERS, topics.LOCKSTEP)
-            self.peer_sub = self.create_subscription(PointCloud2, topics.PEERS, self.on_peer, topics.LOCKSTEP_IN)
+            self.peer_sub = self.create_subscription(PointCloud2, topics.PEERS, self.on_peer, topics.LOCKSTEP_IN,
+                                                     raw=True)
         self.command_pub = self.create_publisher(TwistStamped, topics.command_topic(self.sensor_id), topics.LOCKSTEP)
         self.observation_sub = self.create_subscription(PointCloud2, topics.observation_topic(self.sensor_id),
-                                                        self.on_observation, topics.LOCKSTEP_IN)
+                                                        self.on_observation, topics.LOCKSTEP_IN, raw=True)
         self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
 
     def on_observation(self, msg):

@@ -1,8 +1,9 @@
 """The world node: owns the simulated physics and steps it in lockstep with the agents.
 
 Step t: publish /clock, the ground truth, every sensor's observation and
-the views; wait until every live agent has sent its command for t (and the
-evaluator its histogram); advance. An agent silent for `agent_timeout`
+the views; wait until every live agent has sent its command for t and the
+evaluator has evaluated step t - 1 (it works in parallel with the agents);
+advance. An agent silent for `agent_timeout`
 seconds is reported on /mtd/events and is stationary from then on.
 """
 
@@ -38,7 +39,7 @@ class WorldNode(Node):
         run = self.declare_parameter('run', 0).value
         steps = self.declare_parameter('steps', 0).value
         warmup = self.declare_parameter('warmup', -1).value
-        self.agent_timeout = self.declare_parameter('agent_timeout', 2.0).value
+        self.agent_timeout = self.declare_parameter('agent_timeout', 5.0).value
         self.startup_timeout = self.declare_parameter('startup_timeout', 30.0).value
         self.marker_period = self.declare_parameter('marker_period', 10).value
         self.wait_for_evaluator = self.declare_parameter('wait_for_evaluator', True).value
@@ -58,7 +59,7 @@ class WorldNode(Node):
         self.observation_pubs = [self.create_publisher(PointCloud2, topics.observation_topic(i), topics.LOCKSTEP)
                                  for i in range(n)]
         self.command_subs = [self.create_subscription(TwistStamped, topics.command_topic(i),
-                                                      partial(self.on_command, i), topics.LOCKSTEP_IN)
+                                                      partial(self.on_command, i), topics.LOCKSTEP_IN, raw=True)
                              for i in range(n)]
         self.histogram_sub = self.create_subscription(UInt32MultiArray, topics.HISTOGRAM,
                                                       self.on_histogram, topics.LOCKSTEP_IN)
@@ -67,7 +68,7 @@ class WorldNode(Node):
         self.live = set(range(n))
         self.answered_last = ()
         self.commands = {}
-        self.histogram_done = False
+        self.evaluated = -1
         self.evaluator_live = False
         self.step_started = None
         self.started_at = time.monotonic()
@@ -102,7 +103,6 @@ class WorldNode(Node):
     def publish_step(self):
         t = self.world.step_index
         self.commands = {}
-        self.histogram_done = False
         clock = Clock()
         clock.clock.sec, clock.clock.nanosec = topics.stamp_of(t)
         self.clock_pub.publish(clock)
@@ -123,7 +123,7 @@ class WorldNode(Node):
         except convert.MessageError as exc:
             self.get_logger().warning(f'dropped a command on {topics.command_topic(sensor_id)}: {exc}', throttle_duration_sec=5.0)
             return
-        if step != self.world.step_index or sensor_id not in self.live or self.step_started is None:
+        if step != self.world.step_index or sensor_id not in self.live:
             return
         self.commands[sensor_id] = displacement
         self.try_advance()
@@ -134,14 +134,20 @@ class WorldNode(Node):
         except convert.MessageError as exc:
             self.get_logger().warning(f'dropped a histogram: {exc}', throttle_duration_sec=5.0)
             return
-        if step == self.world.step_index:
-            self.histogram_done = True
+        if step > self.evaluated:
+            self.evaluated = step
             self.try_advance()
 
+    def evaluator_behind(self):
+        """The evaluator may lag one step (it works while the agents do), never more; the last step it must finish."""
+        t = self.world.step_index
+        needed = t if t == self.total_steps - 1 else t - 1
+        return self.evaluator_live and self.evaluated < needed
+
     def try_advance(self):
-        if self.finished.done() or not self.live <= set(self.commands):
+        if self.finished.done() or self.step_started is None or not self.live <= set(self.commands):
             return
-        if self.evaluator_live and not self.histogram_done:
+        if self.evaluator_behind():
             return
         self.advance()
 
@@ -150,7 +156,7 @@ class WorldNode(Node):
             self.report('timeout', sensor=i, step=self.world.step_index, reason=f'no command within {self.agent_timeout} s')
             self.get_logger().error(f'sensor {i} did not answer step {self.world.step_index}: stationary from now on')
             self.live.discard(i)
-        if self.evaluator_live and not self.histogram_done:
+        if self.evaluator_behind():
             self.report('timeout', evaluator=True, step=self.world.step_index)
             self.evaluator_live = False
         self.advance()

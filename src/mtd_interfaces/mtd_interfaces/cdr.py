@@ -1,0 +1,101 @@
+"""Serialized CDR for the lockstep messages, straight to and from numpy.
+
+The world, the agents and the evaluator exchange a few hundred small
+messages a second; turning each into Python message objects and back costs
+more than everything else they do. These functions write and read the
+exact bytes `rclpy.serialization` would (tests prove byte equality) for the
+two lockstep types: PointCloud2 in the mtd row layout, and TwistStamped.
+Anything that does not match the expected layout byte for byte goes the
+slow, general way (deserialize_message), so a valid foreign message is
+still understood and a malformed one is still refused.
+"""
+
+import struct
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2, PointField
+
+from mtd_core.packets import FRAME_ID, ROW_DTYPE, ROW_FIELDS
+
+_STAMP = struct.Struct('<iI')
+_U32 = struct.Struct('<I')
+_SIZES = struct.Struct('<III')          # point_step, row_step, data length
+_TWIST = struct.Struct('<6d')
+
+
+def _empty_cloud():
+    msg = PointCloud2()
+    msg.header.frame_id = FRAME_ID
+    msg.height, msg.width = 1, 0
+    msg.fields = [PointField(name=n, offset=o, datatype=d, count=1) for n, d, o in ROW_FIELDS]
+    msg.point_step, msg.row_step, msg.is_dense = ROW_DTYPE.itemsize, 0, True
+    return msg
+
+
+_CLOUD0 = serialize_message(_empty_cloud())
+_SIZES_AT = len(_CLOUD0) - 13           # point_step, row_step, data length, then data, then is_dense
+_HEAD = _CLOUD0[:4]
+_FRAME = _CLOUD0[12:24]                 # frame_id and height = 1
+_FIELDS = _CLOUD0[28:_SIZES_AT]         # the field table and is_bigendian
+
+
+def encode_cloud(rows, sec, nanosec):
+    """PointCloud2 bytes of structured `rows` (ROW_DTYPE) stamped sec.nanosec."""
+    n = len(rows)
+    size = n * ROW_DTYPE.itemsize
+    return b''.join((_HEAD, _STAMP.pack(sec, nanosec), _FRAME, _U32.pack(n), _FIELDS,
+                     _SIZES.pack(ROW_DTYPE.itemsize, size, size), rows.tobytes(), b'\x01'))
+
+
+def decode_cloud(data):
+    """(sec, nanosec, rows) of PointCloud2 bytes in the row layout, or None if the layout differs."""
+    data = bytes(data)
+    if (len(data) < len(_CLOUD0) or data[:4] != _HEAD or data[12:24] != _FRAME
+            or data[28:_SIZES_AT] != _FIELDS):
+        return None
+    (width,) = _U32.unpack_from(data, 24)
+    point_step, row_step, size = _SIZES.unpack_from(data, _SIZES_AT)
+    expected = width * ROW_DTYPE.itemsize
+    if point_step != ROW_DTYPE.itemsize or row_step != expected or size != expected \
+            or len(data) != len(_CLOUD0) + expected:
+        return None
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    rows = np.frombuffer(data, dtype=ROW_DTYPE, count=width, offset=_SIZES_AT + 12)
+    return sec, nanosec, rows
+
+
+def slow_cloud(data):
+    """The general path: any PointCloud2 bytes as a message object (raises ValueError if not one)."""
+    try:
+        return deserialize_message(bytes(data), PointCloud2)
+    except Exception as exc:  # the C deserializer raises several types on garbage
+        raise ValueError(f'not a PointCloud2: {exc}') from None
+
+
+def encode_twist(sec, nanosec, frame_id, linear_x, linear_y):
+    """TwistStamped bytes with only linear x and y set."""
+    frame = frame_id.encode() + b'\0'
+    head = _HEAD + _STAMP.pack(sec, nanosec) + _U32.pack(len(frame)) + frame
+    pad = (-(len(head) - 4)) % 8
+    return head + b'\0' * pad + _TWIST.pack(linear_x, linear_y, 0.0, 0.0, 0.0, 0.0)
+
+
+def decode_twist(data):
+    """(sec, nanosec, (lx, ly, lz, ax, ay, az)) of TwistStamped bytes."""
+    data = bytes(data)
+    if len(data) >= 16 and data[:4] == _HEAD:
+        (length,) = _U32.unpack_from(data, 12)
+        start = 16 + length
+        start += (-(start - 4)) % 8
+        if 0 < length < 256 and len(data) == start + _TWIST.size and data[16 + length - 1] == 0:
+            sec, nanosec = _STAMP.unpack_from(data, 4)
+            return sec, nanosec, _TWIST.unpack_from(data, start)
+    try:
+        msg = deserialize_message(data, TwistStamped)
+    except Exception as exc:  # the C deserializer raises several types on garbage
+        raise ValueError(f'not a TwistStamped: {exc}') from None
+    t = msg.twist
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec,
+            (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z))

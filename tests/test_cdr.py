@@ -1,0 +1,93 @@
+"""The CDR fast path writes what rclpy would and reads what rclpy writes; junk never gets through."""
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import TwistStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2
+
+from mtd_core.packets import PeerMessage, ROW_DTYPE
+from mtd_interfaces import cdr, convert
+
+
+def _rows(n, rng):
+    rows = np.zeros(n, dtype=ROW_DTYPE)
+    rows['kind'] = rng.integers(0, 3, n)
+    rows['id'] = rng.integers(0, 10000, n)
+    for f in ('x', 'y', 'vx', 'vy'):
+        rows[f] = rng.normal(size=n) * 100
+    return rows
+
+
+@pytest.mark.parametrize('n', [0, 1, 7, 40])
+def test_cloud_bytes_deserialize_to_the_same_message_rclpy_builds(n):
+    rows = _rows(n, np.random.default_rng(n))
+    ours = deserialize_message(cdr.encode_cloud(rows, 12, 300_000_000), PointCloud2)
+    ref = convert.rows_to_cloud(rows, 123)
+    for field in ('height', 'width', 'point_step', 'row_step', 'is_bigendian', 'is_dense'):
+        assert getattr(ours, field) == getattr(ref, field)
+    assert [(f.name, f.offset, f.datatype, f.count) for f in ours.fields] == \
+        [(f.name, f.offset, f.datatype, f.count) for f in ref.fields]
+    assert bytes(ours.data) == bytes(ref.data) and ours.header.frame_id == 'map'
+    assert (ours.header.stamp.sec, ours.header.stamp.nanosec) == (12, 300_000_000)
+
+
+def test_fast_and_slow_paths_read_the_same_rows():
+    rows = _rows(9, np.random.default_rng(1))
+    fast = convert.cloud_rows(cdr.encode_cloud(rows, 1, 200_000_000))
+    slow = convert.cloud_rows(serialize_message(convert.rows_to_cloud(rows, 12)))
+    assert fast[0] == slow[0] == 12
+    assert fast[1].tobytes() == slow[1].tobytes() == rows.tobytes()
+
+
+def test_a_foreign_but_valid_cloud_takes_the_slow_path_and_is_checked():
+    msg = convert.rows_to_cloud(_rows(2, np.random.default_rng(2)), 5)
+    msg.header.frame_id = 'odom'
+    step, rows = convert.cloud_rows(serialize_message(msg))
+    assert step == 5 and len(rows) == 2
+    msg.fields = msg.fields[:3]
+    with pytest.raises(convert.MessageError, match='row layout'):
+        convert.cloud_rows(serialize_message(msg))
+
+
+@pytest.mark.parametrize('frame', ['sensor_0', 'sensor_12', 'x', ''])
+def test_twist_bytes_match_rclpy(frame):
+    msg = TwistStamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 100_000_000
+    msg.twist.linear.x, msg.twist.linear.y = 1.5, -2.25
+    ours = deserialize_message(cdr.encode_twist(3, 100_000_000, frame, 1.5, -2.25), TwistStamped)
+    assert ours == msg
+    assert cdr.decode_twist(serialize_message(msg)) == (3, 100_000_000, (1.5, -2.25, 0.0, 0.0, 0.0, 0.0))
+
+
+def test_round_trips_through_the_converters():
+    targets = np.array([[4.0, 10.0, 20.0, 1.0, -1.0], [9.0, 11.0, 21.0, 0.5, 0.5]])
+    step, sid, pos, seen, live = convert.decode_observation(
+        convert.observation_cloud(7, 2, np.array([3.0, 4.0]), targets, [0, 1, 4]))
+    assert (step, sid, live) == (7, 2, (0, 1, 4))
+    np.testing.assert_array_equal(pos, [3.0, 4.0])
+    np.testing.assert_array_equal(seen, targets)
+    peer = PeerMessage(sensor_id=3, step=8, position=(1.0, 2.0), goal=(5.0, 6.0), targets=targets,
+                       plan=np.array([[1.0, 1.0], [2.0, 2.0]]))
+    back = convert.decode_peer(convert.peer_cloud(peer))
+    assert back.sensor_id == 3 and back.step == 8 and back.goal == (5.0, 6.0)
+    np.testing.assert_array_equal(back.targets, targets)
+    np.testing.assert_array_equal(back.plan, peer.plan)
+    assert convert.decode_command(convert.command_msg(9, 1, (0.5, -0.25)))[0] == 9
+
+
+def test_junk_bytes_are_refused_with_a_message_error():
+    rng = np.random.default_rng(3)
+    good = convert.observation_cloud(1, 0, np.zeros(2), np.zeros((0, 5)), [])
+    samples = [b'', b'\x00', bytes(rng.integers(0, 256, 300, dtype=np.uint8)), good[:-5]]
+    nan_rows = _rows(1, rng)
+    nan_rows['x'] = np.nan
+    samples.append(cdr.encode_cloud(nan_rows, 0, 100_000_000))
+    samples.append(cdr.encode_cloud(_rows(1, rng), 0, 123))          # not on a step
+    for data in samples:
+        with pytest.raises(convert.MessageError):
+            convert.decode_observation(data)
+    for data in (b'', bytes(40), cdr.encode_twist(0, 5, 'sensor_0', float('nan'), 0.0)):
+        with pytest.raises(convert.MessageError):
+            convert.decode_command(data)
