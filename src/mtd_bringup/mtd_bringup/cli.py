@@ -65,8 +65,6 @@ def build_parser():
     p.add_argument('--agent-timeout', type=float, default=5.0, help='seconds the world waits for an agent')
     p.set_defaults(func=launch.main)
 
-    from . import bandwidth
-    bandwidth.add_parser(sub)
     return parser
 
 
