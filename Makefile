@@ -29,7 +29,7 @@ $(STAMPS)/colcon: $(PKG_FILES) $(STAMPS)/deps
 	@touch $@
 
 run: setup
-	$(BIN)/mtd sim --scenario standard --case known --algorithm random --runs 5
+	$(BIN)/mtd launch --scenario standard --case unknown --algorithm sj --steps 1000 --seed 1
 
 test: setup
 	$(BIN)/python -m pytest -q tests

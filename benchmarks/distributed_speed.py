@@ -57,7 +57,7 @@ def measure(algorithm, case, steps, warmup, bag):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--steps', type=int, default=1000)
-    parser.add_argument('--warmup', type=int, default=300)
+    parser.add_argument('--warmup', type=int, default=600)
     parser.add_argument('--bag', action='store_true', help='also measure with the MCAP recorder on')
     parser.add_argument('--algorithms', nargs='+', default=['krishna', 'parker', 'sj'])
     args = parser.parse_args()

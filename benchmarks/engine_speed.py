@@ -60,7 +60,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=2)
     parser.add_argument('--steps', type=int, default=1000)
-    parser.add_argument('--warmup', type=int, default=300)
+    parser.add_argument('--warmup', type=int, default=600)
     args = parser.parse_args()
     scenario = load_scenario('standard')
     algorithms = [a for a in ('stationary', 'random', 'local', 'parker', 'sj', 'krishna') if a in REGISTRY]

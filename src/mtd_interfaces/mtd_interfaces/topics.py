@@ -69,10 +69,10 @@ TABLE = (
     (observation_topic('<i>'), 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'agent i, evaluator', "sensor i's pose, the targets it sees, the live peers"),
     (command_topic('<i>'), 'geometry_msgs/msg/TwistStamped', 'LOCKSTEP', 'agent i', 'world, evaluator', 'displacement for this step (linear.x, linear.y)'),
     (PEERS, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'agents', 'agents, evaluator', 'peer messages: pose, plan (krishna), target packets (sj)'),
-    (HISTOGRAM, 'std_msgs/msg/UInt32MultiArray', 'LOCKSTEP', 'evaluator', 'world, recorder', 'data[0] = step, then counts of targets seen by k = 0..S'),
+    (HISTOGRAM, 'std_msgs/msg/UInt32MultiArray', 'LOCKSTEP', 'evaluator', 'world (the step is evaluated)', 'data[0] = step, then counts of targets seen by k = 0..S'),
     (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove', 'every sensor pose'),
     (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove', 'sensors, FOV polygons, targets, obstacles'),
-    (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'launcher, recorder', 'run events as JSON: start, agent timeouts, end'),
+    (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'agents, evaluator', 'run events as JSON: start, agent timeouts, end'),
 )
 
 PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}

@@ -17,4 +17,4 @@ target_speed: 2.0       # distance per step
 sensor_speed: 3.0       # the most a sensor moves per step
 source_speed: 2.0       # unknown case: sources random-walk along their wall
 steps: 1000             # measured steps per run
-warmup: 300             # steps simulated before measuring, so the area fills with targets
+warmup: 600             # steps simulated before measuring, so the area fills with targets (both cases)
