@@ -1,16 +1,10 @@
 """Parker's force-based algorithm and the Local baseline (paper section III.B, Fig. 2)."""
 
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 
-try:
-    from mtd_core import engine
-except ImportError:
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "src" / "mtd_core"))
-    from mtd_core import engine
+from mtd_core import engine
 from mtd_core.algorithms import REGISTRY, WorldInfo
 from mtd_core.algorithms.base import Observation
 from mtd_core.algorithms.parker import repulsive_force, target_force

@@ -1,16 +1,9 @@
 """Sukhatme-Jung region-based tracking (paper section III.C): regions, densities, deployment."""
 
-import pathlib
-import sys
-
 import numpy as np
 import pytest
 
-try:
-    from mtd_core import engine
-except ImportError:
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "src" / "mtd_core"))
-    from mtd_core import engine
+from mtd_core import engine
 from mtd_core.algorithms import REGISTRY, WorldInfo
 from mtd_core.algorithms.base import Observation
 from mtd_core.algorithms.sj import build_regions

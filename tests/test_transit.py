@@ -1,19 +1,12 @@
 """Mean chord / transit time of polygonal FOVs (paper Eqs. 3.1-3.6)."""
 
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 import shapely
 from shapely.geometry import MultiPolygon, Polygon, box
 
-try:
-    from mtd_core import transit
-except ImportError:
-    # Not installed into this interpreter: import from the source tree.
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "src" / "mtd_core"))
-    from mtd_core import transit
+from mtd_core import transit
 
 SQUARE = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
 # Fig. 1: FOV ABCD = unit square, A = (0, 0); obstacle OO' hides the corner

@@ -37,20 +37,26 @@ class PeerMessage:
     plan: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
 
 
+def _columns(rows):
+    """(int32 view (N, 10), float64 view (N, 5)) of rows: ints 0-1 are kind, id; floats 1-4 are x, y, vx, vy."""
+    return rows.view('<i4').reshape(-1, 10), rows.view('<f8').reshape(-1, 5)
+
+
 def encode_rows(msg):
     """The message as a structured array of ROW_DTYPE, SELF row first."""
     targets = np.asarray(msg.targets, dtype=float).reshape(-1, 5)
     plan = np.asarray(msg.plan, dtype=float).reshape(-1, 2)
-    rows = np.zeros(1 + len(targets) + len(plan), dtype=ROW_DTYPE)
-    rows[0] = (KIND_SELF, msg.sensor_id, msg.position[0], msg.position[1], msg.goal[0], msg.goal[1])
-    t = rows[1:1 + len(targets)]
-    t['kind'] = KIND_TARGET
-    t['id'] = targets[:, 0]
-    t['x'], t['y'], t['vx'], t['vy'] = targets[:, 1], targets[:, 2], targets[:, 3], targets[:, 4]
-    p = rows[1 + len(targets):]
-    p['kind'] = KIND_PLAN
-    p['id'] = np.arange(1, len(plan) + 1)
-    p['x'], p['y'] = plan[:, 0], plan[:, 1]
+    nt, n_plan = len(targets), len(plan)
+    rows = np.zeros(1 + nt + n_plan, dtype=ROW_DTYPE)
+    ints, floats = _columns(rows)
+    ints[0, 0:2] = KIND_SELF, msg.sensor_id
+    floats[0, 1:5] = msg.position[0], msg.position[1], msg.goal[0], msg.goal[1]
+    ints[1:1 + nt, 0] = KIND_TARGET
+    ints[1:1 + nt, 1] = targets[:, 0]
+    floats[1:1 + nt, 1:5] = targets[:, 1:5]
+    ints[1 + nt:, 0] = KIND_PLAN
+    ints[1 + nt:, 1] = np.arange(1, n_plan + 1)
+    floats[1 + nt:, 1:3] = plan
     return rows
 
 
@@ -61,21 +67,20 @@ def decode_rows(rows, step):
         raise ValueError('peer message rows have the wrong layout')
     if len(rows) == 0 or rows[0]['kind'] != KIND_SELF:
         raise ValueError('peer message does not start with its sender row')
-    kinds = rows['kind']
-    rest = kinds[1:]
-    if not ((rest == KIND_TARGET) | (rest == KIND_PLAN)).all():
+    ints, floats = _columns(np.ascontiguousarray(rows))
+    kinds = ints[:, 0]
+    is_target = kinds == KIND_TARGET
+    is_plan = kinds == KIND_PLAN
+    if not (is_target[1:] | is_plan[1:]).all():
         raise ValueError('peer message has rows of unknown kind')
-    values = np.column_stack([rows['x'], rows['y'], rows['vx'], rows['vy']])
-    if not np.isfinite(values).all():
+    if not np.isfinite(floats[:, 1:5]).all():
         raise ValueError('peer message has non-finite numbers')
-    head = rows[0]
-    t = rows[kinds == KIND_TARGET]
-    p = rows[kinds == KIND_PLAN]
+    targets = floats[is_target].copy()
+    targets[:, 0] = ints[is_target, 1]
     return PeerMessage(
-        sensor_id=int(head['id']), step=int(step),
-        position=(float(head['x']), float(head['y'])), goal=(float(head['vx']), float(head['vy'])),
-        targets=np.column_stack([t['id'].astype(float), t['x'], t['y'], t['vx'], t['vy']]).reshape(-1, 5),
-        plan=np.column_stack([p['x'], p['y']]).reshape(-1, 2))
+        sensor_id=int(ints[0, 1]), step=int(step),
+        position=(float(floats[0, 1]), float(floats[0, 2])), goal=(float(floats[0, 3]), float(floats[0, 4])),
+        targets=targets, plan=floats[is_plan, 1:3].copy())
 
 
 def _align(offset, size):
