@@ -54,9 +54,10 @@ class Evaluator(Node):
         self.dropped = 0
         self.started = time.monotonic()
         self.finished = Future()
-        self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP)
+        self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP,
+                                                   event_callbacks=topics.QUIET_PUB)
         self.subs = [self.create_subscription(topics.message_class(msg_type), topic, partial(self.on_raw, topic),
-                                              profile, raw=True)
+                                              profile, raw=True, event_callbacks=topics.QUIET_SUB)
                      for topic, msg_type, profile in topics.graph(self.n, readers=True) if topic != topics.HISTOGRAM]
 
     def on_raw(self, topic, data):

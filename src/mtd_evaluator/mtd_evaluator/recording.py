@@ -68,3 +68,58 @@ class RunRecorder:
 
     def close(self):
         self.writer.close()
+
+
+class InProcessRecording:
+    """`mtd sim --bag`: the bag a distributed run records, written from the in-process engine.
+
+    Pass `on_step` to `engine.run_once`; every message is built by the same
+    converters the nodes publish with, stamped with its step, so `mtd report`
+    and `mtd replay` treat both kinds of bag alike.
+    """
+
+    def __init__(self, path, scenario, run_info, marker_period=10):
+        from mtd_interfaces import convert
+        self.convert = convert
+        self.scenario = scenario
+        self.marker_period = marker_period
+        self.recorder = RunRecorder(path, scenario, run_info)
+        self.answered_last = ()
+        self.total = run_info['warmup'] + run_info['steps']
+        self.recorder.write(topics.OBSTACLES, convert.obstacles_marker(scenario.obstacles), 0)
+        self._event(0, {'event': 'start', 'steps': self.total, 'sensors': scenario.n_sensors,
+                        'live': list(range(scenario.n_sensors))})
+
+    def _event(self, step, event):
+        import json
+        from std_msgs.msg import String
+        self.recorder.write(topics.EVENTS, String(data=json.dumps(event)), step * topics.STEP_NS)
+
+    def on_step(self, snap, commands, messages):
+        from rosgraph_msgs.msg import Clock
+        c, t = self.convert, snap.step
+        ns = t * topics.STEP_NS
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = topics.stamp_of(t)
+        rec = self.recorder
+        rec.write(topics.CLOCK_TOPIC, clock, ns)
+        rec.write_raw(topics.TARGETS, c.targets_cloud(t, snap.targets), ns)
+        for i in range(self.scenario.n_sensors):
+            peers = [j for j in self.answered_last if j != i]
+            rec.write_raw(topics.observation_topic(i),
+                          c.observation_cloud(t, i, snap.sensors[i], snap.visible_targets(i), peers), ns)
+        rec.write(topics.SENSOR_POSES, c.pose_array(t, snap.sensors), ns)
+        if self.marker_period > 0 and t % self.marker_period == 0:
+            rec.write(topics.MARKERS, c.view_markers(t, snap, self.scenario.fov, self.scenario.obstacles), ns)
+        for message in messages:
+            rec.write_raw(topics.PEERS, c.peer_cloud(message), ns)
+        for i, displacement in enumerate(commands):
+            rec.write_raw(topics.command_topic(i), c.command_msg(t, i, displacement), ns)
+        rec.write(topics.HISTOGRAM, c.histogram_msg(t, snap.detection_counts()), ns)
+        self.answered_last = tuple(range(self.scenario.n_sensors))
+        if t == self.total - 1:
+            self._event(t, {'event': 'end', 'steps': self.total, 'dead': []})
+
+    def close(self):
+        self.recorder.add_metadata('mtd_summary', {'complete': True, 'dead': [], 'steps': self.total})
+        self.recorder.close()

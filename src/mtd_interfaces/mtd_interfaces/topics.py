@@ -4,6 +4,7 @@ The README's topic table is written from this module; the nodes, the
 recorder and the replayer all take names and profiles from here.
 """
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 #: Latched: late joiners (RViz, a recorder started later) still get the one message.
@@ -26,6 +27,12 @@ VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 #: What /clock subscribers with use_sim_time expect to be compatible with.
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+#: The lockstep entities carry no QoS-event handlers: each handler is one more
+#: waitable the executor walks on every spin, and within mtd's own graph the
+#: profiles always match. The user-facing topics keep the default warnings.
+QUIET_PUB = PublisherEventCallbacks(use_default_callbacks=False)
+QUIET_SUB = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 STEP_NS = 100_000_000          # one world step is 0.1 s of sim time
 

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import sys
 import time
+from functools import partial
 
 import rclpy
 from geometry_msgs.msg import TwistStamped
@@ -53,7 +54,8 @@ class SensorAgent(Node):
         self.inbox = {}
         self.finished = Future()
         self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED_IN)
-        self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP_IN)
+        self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP_IN,
+                                                   event_callbacks=topics.QUIET_SUB)
         self.timer = self.create_timer(0.05, self.on_timer)
 
     def on_obstacles(self, msg):
@@ -68,13 +70,14 @@ class SensorAgent(Node):
         self.algorithm = make_algorithm(self.algorithm_name, self.sensor_id, info,
                                         algorithm_params(self.scenario, self.algorithm_name),
                                         agent_rng(self.seed, self.run, self.sensor_id))
+        lockstep_pub = partial(self.create_publisher, qos_profile=topics.LOCKSTEP, event_callbacks=topics.QUIET_PUB)
+        lockstep_sub = partial(self.create_subscription, qos_profile=topics.LOCKSTEP_IN,
+                               event_callbacks=topics.QUIET_SUB, raw=True)
         if self.shares:
-            self.peer_pub = self.create_publisher(PointCloud2, topics.PEERS, topics.LOCKSTEP)
-            self.peer_sub = self.create_subscription(PointCloud2, topics.PEERS, self.on_peer, topics.LOCKSTEP_IN,
-                                                     raw=True)
-        self.command_pub = self.create_publisher(TwistStamped, topics.command_topic(self.sensor_id), topics.LOCKSTEP)
-        self.observation_sub = self.create_subscription(PointCloud2, topics.observation_topic(self.sensor_id),
-                                                        self.on_observation, topics.LOCKSTEP_IN, raw=True)
+            self.peer_pub = lockstep_pub(PointCloud2, topics.PEERS)
+            self.peer_sub = lockstep_sub(PointCloud2, topics.PEERS, self.on_peer)
+        self.command_pub = lockstep_pub(TwistStamped, topics.command_topic(self.sensor_id))
+        self.observation_sub = lockstep_sub(PointCloud2, topics.observation_topic(self.sensor_id), self.on_observation)
         self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
 
     def on_observation(self, msg):

@@ -50,19 +50,19 @@ class WorldNode(Node):
         self.world = World(self.scenario, case, world_rng(seed, run))
         n = self.scenario.n_sensors
 
+        lockstep_pub = partial(self.create_publisher, qos_profile=topics.LOCKSTEP, event_callbacks=topics.QUIET_PUB)
+        lockstep_sub = partial(self.create_subscription, qos_profile=topics.LOCKSTEP_IN,
+                               event_callbacks=topics.QUIET_SUB)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK_TOPIC, topics.CLOCK)
         self.obstacles_pub = self.create_publisher(Marker, topics.OBSTACLES, topics.LATCHED)
-        self.targets_pub = self.create_publisher(PointCloud2, topics.TARGETS, topics.LOCKSTEP)
         self.poses_pub = self.create_publisher(PoseArray, topics.SENSOR_POSES, topics.VIEW)
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.VIEW)
-        self.events_pub = self.create_publisher(String, topics.EVENTS, topics.LOCKSTEP)
-        self.observation_pubs = [self.create_publisher(PointCloud2, topics.observation_topic(i), topics.LOCKSTEP)
-                                 for i in range(n)]
-        self.command_subs = [self.create_subscription(TwistStamped, topics.command_topic(i),
-                                                      partial(self.on_command, i), topics.LOCKSTEP_IN, raw=True)
+        self.targets_pub = lockstep_pub(PointCloud2, topics.TARGETS)
+        self.events_pub = lockstep_pub(String, topics.EVENTS)
+        self.observation_pubs = [lockstep_pub(PointCloud2, topics.observation_topic(i)) for i in range(n)]
+        self.command_subs = [lockstep_sub(TwistStamped, topics.command_topic(i), partial(self.on_command, i), raw=True)
                              for i in range(n)]
-        self.histogram_sub = self.create_subscription(UInt32MultiArray, topics.HISTOGRAM,
-                                                      self.on_histogram, topics.LOCKSTEP_IN)
+        self.histogram_sub = lockstep_sub(UInt32MultiArray, topics.HISTOGRAM, self.on_histogram)
         self.obstacles_pub.publish(convert.obstacles_marker(self.scenario.obstacles))
 
         self.live = set(range(n))
