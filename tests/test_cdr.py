@@ -91,3 +91,74 @@ def test_junk_bytes_are_refused_with_a_message_error():
     for data in (b'', bytes(40), cdr.encode_twist(0, 5, 'sensor_0', float('nan'), 0.0)):
         with pytest.raises(convert.MessageError):
             convert.decode_command(data)
+
+
+PUBLISHER = """
+import sys, time
+import numpy as np
+import rclpy
+from sensor_msgs.msg import PointCloud2
+from mtd_core.packets import PeerMessage
+from mtd_interfaces import convert, topics
+rclpy.init()
+node = rclpy.create_node('wire_size_publisher')
+pub = node.create_publisher(PointCloud2, '/probe', topics.LOCKSTEP)
+end = time.monotonic() + 30
+while pub.get_subscription_count() < 1 and time.monotonic() < end:
+    time.sleep(0.05)
+for s in range(6):
+    pub.publish(convert.peer_cloud(PeerMessage(sensor_id=1, step=s, position=(1.0, 2.0),
+                                               targets=np.ones((s, 5)), plan=np.ones((s % 3, 2)))))
+time.sleep(3)
+rclpy.shutdown()
+"""
+
+
+def test_wire_size_is_what_a_raw_subscription_in_another_process_receives(domain, tmp_path):
+    """The bytes `ros2 topic bw` counts, over real DDS between two processes."""
+    import subprocess
+    import sys
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from mtd_bringup.processes import isolated_env
+    from mtd_core.packets import wire_size
+    from mtd_interfaces import topics
+
+    script = tmp_path / 'publisher.py'
+    script.write_text(PUBLISHER)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    publisher = subprocess.Popen([sys.executable, str(script)], env=isolated_env(domain))
+    try:
+        node = rclpy.create_node('wire_size_probe', context=context)
+        received = []
+        node.create_subscription(PointCloud2, '/probe', received.append, topics.LOCKSTEP_IN, raw=True)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        for _ in range(600):
+            executor.spin_once(timeout_sec=0.05)
+            if len(received) == 6:
+                break
+        expected = [wire_size(PeerMessage(sensor_id=1, step=s, position=(1.0, 2.0), targets=np.ones((s, 5)),
+                                          plan=np.ones((s % 3, 2)))) for s in range(6)]
+        assert [len(r) for r in received] == expected
+        assert all(size % 4 == 0 for size in expected)
+    finally:
+        publisher.kill()
+        publisher.wait()
+        rclpy.shutdown(context=context)
+
+
+def test_the_in_process_engine_passes_on_exactly_what_the_wire_carries():
+    from mtd_core.engine import transmit
+    from mtd_core.packets import decode_rows, encode_rows
+    rng = np.random.default_rng(5)
+    messages = [PeerMessage(sensor_id=i, step=3, position=tuple(rng.normal(size=2) * 100),
+                            goal=tuple(rng.normal(size=2)),
+                            targets=np.column_stack([rng.integers(0, 999, i), rng.normal(size=(i, 4))]),
+                            plan=rng.normal(size=(i % 3, 2)).astype(np.float32)) for i in range(5)]
+    for ours, wire in zip(transmit(messages), [decode_rows(encode_rows(m), m.step) for m in messages]):
+        assert (ours.sensor_id, ours.step, ours.position, ours.goal) == (wire.sensor_id, wire.step, wire.position, wire.goal)
+        assert ours.targets.tobytes() == wire.targets.tobytes() and ours.plan.tobytes() == wire.plan.tobytes()

@@ -12,7 +12,7 @@ import numpy as np
 from . import metrics
 from .algorithms import WorldInfo, make_algorithm
 from .algorithms.base import Observation
-from .packets import decode_rows, encode_rows, wire_size
+from .packets import PeerMessage, wire_size
 from .scenario import algorithm_params
 from .world import World
 
@@ -43,17 +43,38 @@ def make_agents(scenario, algorithm, seed, run):
             for i in range(scenario.n_sensors)]
 
 
+def warm_up(world, steps):
+    """Fill the area with targets: the world runs with the sensors held at their start positions.
+
+    The algorithms are not called; measuring and deciding start together
+    at step `steps`, from the scenario's start layout.
+    """
+    hold = np.zeros((world.scenario.n_sensors, 2))
+    for _ in range(steps):
+        world.advance(hold)
+
+
 def transmit(messages):
-    """Pass messages through their wire encoding, as DDS would: same rows, same bytes."""
-    return [decode_rows(encode_rows(m), m.step) for m in messages]
+    """What the peers receive: each message as the wire carries it (float64 numbers, int32 ids).
+
+    The round trip through the rows is exact (tests check it against
+    `decode_rows(encode_rows(m))` and the distributed system), so the engine
+    only normalises the types instead of encoding every message.
+    """
+    return [PeerMessage(sensor_id=int(m.sensor_id), step=int(m.step),
+                        position=(float(m.position[0]), float(m.position[1])),
+                        goal=(float(m.goal[0]), float(m.goal[1])),
+                        targets=np.array(m.targets, dtype=float).reshape(-1, 5),
+                        plan=np.array(m.plan, dtype=float).reshape(-1, 2)) for m in messages]
 
 
 def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
              keep_trails=False, on_step=None):
-    """One run; `on_step(snapshot, commands, messages)` sees every step, warm-up included."""
+    """One run; `on_step(snapshot, commands, messages)` sees every measured step."""
     steps = scenario.steps if steps is None else steps
     warmup = scenario.warmup if warmup is None else warmup
     world = World(scenario, case, world_rng(seed, run))
+    warm_up(world, warmup)
     agents = make_agents(scenario, algorithm, seed, run)
     n = scenario.n_sensors
     counts = np.zeros((steps, n + 1), dtype=np.int64)
@@ -61,26 +82,24 @@ def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
     trails = np.zeros((steps, n, 2)) if keep_trails else None
     inbox = []
     snap = None
-    for t in range(warmup + steps):
+    for m in range(steps):
         snap = world.observe()
         commands = np.zeros((n, 2))
         outbox = []
         for i, agent in enumerate(agents):
-            obs = Observation(step=t, sensor_id=i, position=snap.sensors[i],
+            obs = Observation(step=snap.step, sensor_id=i, position=snap.sensors[i],
                               targets=snap.visible_targets(i),
-                              peers=tuple(m for m in inbox if m.sensor_id != i))
+                              peers=tuple(msg for msg in inbox if msg.sensor_id != i))
             commands[i] = agent.decide(obs)
             msg = agent.message(obs)
             if msg is not None:
                 outbox.append(msg)
         if on_step is not None:
             on_step(snap, commands, outbox)
-        m = t - warmup
-        if m >= 0:
-            counts[m] = snap.detection_counts()
-            peer_bytes[m] = sum(wire_size(msg) for msg in outbox)
-            if keep_trails:
-                trails[m] = snap.sensors
+        counts[m] = snap.detection_counts()
+        peer_bytes[m] = sum(wire_size(msg) for msg in outbox)
+        if keep_trails:
+            trails[m] = snap.sensors
         inbox = transmit(outbox)
         world.advance(commands)
     return RunResult(counts=counts, peer_bytes=peer_bytes, trails=trails, last=snap)

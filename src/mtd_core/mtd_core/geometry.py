@@ -37,19 +37,17 @@ def segments_cross(p, q, segments):
     px, py = p[:, 0:1], p[:, 1:2]
     qx, qy = q[:, 0:1], q[:, 1:2]
     ax, ay, bx, by = (segments[:, i][None, :] for i in range(4))
+    # Most moves are nowhere near an obstacle: disjoint bounding boxes settle them cheaply.
+    near = ((np.minimum(px, qx) <= np.maximum(ax, bx)) & (np.minimum(ax, bx) <= np.maximum(px, qx))
+            & (np.minimum(py, qy) <= np.maximum(ay, by)) & (np.minimum(ay, by) <= np.maximum(py, qy)))
+    if not near.any():
+        return near
     d1 = _cross(ax, ay, bx, by, px, py)
     d2 = _cross(ax, ay, bx, by, qx, qy)
     d3 = _cross(px, py, qx, qy, ax, ay)
     d4 = _cross(px, py, qx, qy, bx, by)
-    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
-    # Collinear pieces pass the sign test even when disjoint; keep them only
-    # if their bounding boxes overlap.
-    collinear = (d1 == 0) & (d2 == 0)
-    if collinear.any():
-        overlap_x = (np.minimum(px, qx) <= np.maximum(ax, bx)) & (np.minimum(ax, bx) <= np.maximum(px, qx))
-        overlap_y = (np.minimum(py, qy) <= np.maximum(ay, by)) & (np.minimum(ay, by) <= np.maximum(py, qy))
-        proper = np.where(collinear, overlap_x & overlap_y, proper)
-    return proper
+    # Collinear pieces pass the sign test even when disjoint: the bounding boxes decide those.
+    return near & (d1 * d2 <= 0) & (d3 * d4 <= 0)
 
 
 def in_fov(sensors, points, fov):

@@ -91,7 +91,10 @@ def pointcloud2_cdr_size(n_rows, frame_id=FRAME_ID, fields=ROW_FIELDS, point_ste
     """Serialized size in bytes of a one-row-high PointCloud2, as `ros2 topic bw` counts it.
 
     XCDR1 little endian: a 4-byte encapsulation header, then every primitive
-    aligned to its own size relative to the end of that header.
+    aligned to its own size relative to the end of that header. Fast DDS
+    pads each serialized sample to a multiple of 4 bytes, and that padded
+    length is what a raw subscription (and so `ros2 topic bw`) receives;
+    `rclpy.serialization.serialize_message` returns the unpadded length.
     """
     o = 8                                   # header.stamp: int32 sec, uint32 nanosec
     o += 4 + len(frame_id) + 1              # header.frame_id
@@ -106,9 +109,12 @@ def pointcloud2_cdr_size(n_rows, frame_id=FRAME_ID, fields=ROW_FIELDS, point_ste
     o = _align(o, 4) + 8                    # point_step, row_step
     o = _align(o, 4) + 4 + n_rows * point_step
     o += 1                                  # is_dense
-    return 4 + o
+    return _align(4 + o, 4)
+
+
+_ONE_ROW = pointcloud2_cdr_size(1)
 
 
 def wire_size(msg):
-    """CDR bytes of a PeerMessage as the distributed system sends it."""
-    return pointcloud2_cdr_size(len(msg.targets) + len(msg.plan) + 1)
+    """CDR bytes of a PeerMessage as the distributed system sends it (40 bytes a row)."""
+    return _ONE_ROW + 40 * (len(msg.targets) + len(msg.plan))

@@ -21,6 +21,7 @@ from rclpy.task import Future
 from std_msgs.msg import String, UInt32MultiArray
 
 from mtd_core import bandwidth
+from mtd_core.algorithms import REGISTRY
 from mtd_core.scenario import ScenarioError, load_scenario
 from mtd_interfaces import convert, topics
 
@@ -34,6 +35,8 @@ class Evaluator(Node):
         warmup = self.declare_parameter('warmup', -1).value
         self.summary_path = self.declare_parameter('summary_path', '').value
         bag_path = self.declare_parameter('bag_path', '').value
+        self.startup_timeout = self.declare_parameter('startup_timeout', 25.0).value
+        self.drain_timeout = self.declare_parameter('drain_timeout', 2.0).value
         run_info = {'case': self.declare_parameter('case', 'known').value,
                     'algorithm': self.declare_parameter('algorithm', '').value,
                     'seed': self.declare_parameter('seed', 1).value,
@@ -52,13 +55,36 @@ class Evaluator(Node):
         self.seen = {}
         self.events = []
         self.dropped = 0
+        self.shares = bool(REGISTRY[run_info['algorithm']].shares) if run_info['algorithm'] in REGISTRY else True
+        self.last_heard = {}
+        self.end = None
         self.started = time.monotonic()
         self.finished = Future()
-        self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP,
-                                                   event_callbacks=topics.QUIET_PUB)
+        self.timer = self.create_timer(0.1, self.on_timer)
+        self.histogram_pub = None
+        self.graph = [g for g in topics.graph(self.n, readers=True) if g[0] != topics.HISTOGRAM]
         self.subs = [self.create_subscription(topics.message_class(msg_type), topic, partial(self.on_raw, topic),
                                               profile, raw=True, event_callbacks=topics.QUIET_SUB)
-                     for topic, msg_type, profile in topics.graph(self.n, readers=True) if topic != topics.HISTOGRAM]
+                     for topic, msg_type, profile in self.graph]
+
+    def on_timer(self):
+        if self.histogram_pub is None:
+            self.join_when_ready()
+        self.finish_when_drained()
+
+    def join_when_ready(self):
+        """Offer the histogram (which the world waits for) only once every agent's publishers are matched.
+
+        Until then an agent's first messages could miss the recorder and the
+        meter; after `startup_timeout` it joins anyway, with what it has.
+        """
+        subs = {topic: sub for sub, (topic, _, _) in zip(self.subs, self.graph)}
+        ready = all(subs[topics.command_topic(i)].get_publisher_count() >= 1 for i in range(self.n))
+        if self.shares:
+            ready = ready and subs[topics.PEERS].get_publisher_count() >= self.n
+        if ready or time.monotonic() - self.started > self.startup_timeout:
+            self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP,
+                                                       event_callbacks=topics.QUIET_PUB)
 
     def on_raw(self, topic, data):
         if self.recorder is not None:
@@ -74,10 +100,16 @@ class Evaluator(Node):
                 self.seen.setdefault(step, {})[sensor] = targets[:, 0].astype(np.int64)
                 self.try_evaluate(step)
             elif topic.endswith('/cmd'):
-                self.meter.add(bandwidth.AGENT_TO_WORLD, topic, int(topic.split('_')[-1].split('/')[0]), len(data))
+                step, _ = convert.decode_command(data)
+                sensor = int(topic.split('_')[-1].split('/')[0])
+                self.meter.add(bandwidth.AGENT_TO_WORLD, topic, sensor, len(data))
+                self.last_heard[('cmd', sensor)] = step
+                self.finish_when_drained()
             elif topic == topics.PEERS:
                 message = convert.decode_peer(data)
                 self.meter.add(bandwidth.AGENT_TO_AGENT, topic, message.sensor_id, len(data))
+                self.last_heard[('peer', message.sensor_id)] = message.step
+                self.finish_when_drained()
             elif topic == topics.EVENTS:
                 self.on_event(deserialize_message(data, String))
         except (convert.MessageError, ValueError, TypeError) as exc:
@@ -95,7 +127,8 @@ class Evaluator(Node):
             per_target += np.isin(ids, sensor_ids)
         counts = np.bincount(per_target, minlength=self.n + 1)
         msg = convert.histogram_msg(step, counts)
-        self.histogram_pub.publish(msg)
+        if self.histogram_pub is not None:
+            self.histogram_pub.publish(msg)
         if self.recorder is not None:
             self.recorder.write(topics.HISTOGRAM, msg, step * topics.STEP_NS)
         if step >= self.warmup:
@@ -107,6 +140,23 @@ class Evaluator(Node):
             raise ValueError('event is not a JSON object')
         self.events.append(event)
         if event.get('event') == 'end' and not self.finished.done():
+            self.end = event
+            self.end_heard_at = time.monotonic()
+            self.finish_when_drained()
+
+    def finish_when_drained(self):
+        """Finish once every live agent's last command (and peer message) is in, or after a grace period.
+
+        The world's end event can overtake the agents' last messages on their
+        own topics; metering and recording them all is the point.
+        """
+        if self.end is None or self.finished.done():
+            return
+        last = self.warmup + self.steps - 1
+        live = set(range(self.n)) - set(self.end.get('dead', []))
+        kinds = ('cmd', 'peer') if self.shares else ('cmd',)
+        drained = all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
+        if drained or time.monotonic() - self.end_heard_at > self.drain_timeout:
             self.finish()
 
     def finish(self):

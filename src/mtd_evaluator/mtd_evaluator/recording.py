@@ -43,8 +43,8 @@ class RunRecorder:
         for topic, msg_type, profile in topics.graph(scenario.n_sensors):
             self.writer.add_topic(topic, msg_type, topics.qos_dict(profile))
             self.types[topic] = msg_type
-        self.last_ns = 0
-        self.last_flushed_step = 0
+        self.last_ns = int(run_info.get('warmup', 0)) * topics.STEP_NS
+        self.last_flushed_step = int(run_info.get('warmup', 0))
 
     def write_raw(self, topic, data, log_time_ns=None):
         if topic not in self.types:
@@ -85,9 +85,11 @@ class InProcessRecording:
         self.marker_period = marker_period
         self.recorder = RunRecorder(path, scenario, run_info)
         self.answered_last = ()
+        self.first = run_info['warmup']
         self.total = run_info['warmup'] + run_info['steps']
-        self.recorder.write(topics.OBSTACLES, convert.obstacles_marker(scenario.obstacles), 0)
-        self._event(0, {'event': 'start', 'steps': self.total, 'sensors': scenario.n_sensors,
+        self.recorder.write(topics.OBSTACLES, convert.obstacles_marker(scenario.obstacles, self.first),
+                            self.first * topics.STEP_NS)
+        self._event(self.first, {'event': 'start', 'steps': self.total, 'sensors': scenario.n_sensors,
                         'live': list(range(scenario.n_sensors))})
 
     def _event(self, step, event):

@@ -192,9 +192,10 @@ def decode_histogram(msg):
     return int(data[0]), data[1:]
 
 
-def obstacles_marker(segments):
+def obstacles_marker(segments, step=0):
+    """The obstacle map as a LINE_LIST, stamped with the first step it serves."""
     msg = Marker()
-    msg.header.frame_id = FRAME_ID
+    _stamp(msg.header, step)
     msg.ns, msg.id, msg.type, msg.action = 'obstacles', 0, Marker.LINE_LIST, Marker.ADD
     msg.pose.orientation.w = 1.0
     msg.scale.x = 2.0

@@ -23,7 +23,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String, UInt32MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from mtd_core.engine import world_rng
+from mtd_core.engine import warm_up, world_rng
 from mtd_core.scenario import CASES, ScenarioError, load_scenario
 from mtd_core.world import World
 from mtd_interfaces import convert, topics
@@ -46,8 +46,10 @@ class WorldNode(Node):
         if case not in CASES:
             raise ScenarioError(f'parameter case: must be one of {", ".join(CASES)}, got {case!r}')
         self.scenario = load_scenario(scenario_name)
-        self.total_steps = (warmup if warmup >= 0 else self.scenario.warmup) + (steps or self.scenario.steps)
+        warmup = warmup if warmup >= 0 else self.scenario.warmup
+        self.total_steps = warmup + (steps or self.scenario.steps)
         self.world = World(self.scenario, case, world_rng(seed, run))
+        warm_up(self.world, warmup)
         n = self.scenario.n_sensors
 
         lockstep_pub = partial(self.create_publisher, qos_profile=topics.LOCKSTEP, event_callbacks=topics.QUIET_PUB)
@@ -63,7 +65,7 @@ class WorldNode(Node):
         self.command_subs = [lockstep_sub(TwistStamped, topics.command_topic(i), partial(self.on_command, i), raw=True)
                              for i in range(n)]
         self.histogram_sub = lockstep_sub(UInt32MultiArray, topics.HISTOGRAM, self.on_histogram)
-        self.obstacles_pub.publish(convert.obstacles_marker(self.scenario.obstacles))
+        self.obstacles_pub.publish(convert.obstacles_marker(self.scenario.obstacles, warmup))
 
         self.live = set(range(n))
         self.answered_last = ()

@@ -508,6 +508,8 @@ class _Planner:
         a, b = np.meshgrid(np.arange(-T, T + 1), np.arange(-T, T + 1), indexing='ij')
         self.local_xy = np.stack([a.ravel(), b.ravel()], axis=1) * lat.cell
         self.ar = np.arange(lat.block)
+        # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
+        self.window = functools.lru_cache(maxsize=4096)(self._window)
         # Density cells from which a target may meet an obstacle within T steps.
         m = self.model
         centres = np.stack(np.meshgrid(m.centres_x, m.centres_y, indexing='ij'), axis=-1).reshape(-1, 2)
@@ -517,7 +519,7 @@ class _Planner:
         else:
             self.near_obstacle = np.zeros(m.shape, dtype=bool)
 
-    def window(self, i0, j0):
+    def _window(self, i0, j0):
         lat, w = self.lattice, self.w
         n = w * w
         rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
