@@ -19,6 +19,12 @@ CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles
 
 
 def time_runs(scenario, case, algorithm, runs, steps, warmup):
+    """Seconds per run and steps/s, after a short run that builds the per-scenario caches.
+
+    A grid worker builds them once per scenario and then does dozens of runs,
+    so the set-up is left out of the figure.
+    """
+    engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=5, warmup=0)
     start = time.perf_counter()
     for r in range(runs):
         engine.run_once(scenario, case, algorithm, seed=1, run=r, steps=steps, warmup=warmup)
@@ -91,7 +97,8 @@ def main():
                                  for a in paper for case in ('known', 'unknown'))
     grid = 50 * sum(per_config.values()) / cores
     print(f'\nprojected full grid (7 configs x 2 cases x {len(paper)} algorithms x 50 runs) on {cores} cores: '
-          f'{grid / 60:.1f} min (one run of each measured; target < 15 min)')
+          f'{grid / 60:.1f} min (one run of each measured after a warming run; target < 15 min)')
+    print('time the real thing with: time .venv/bin/mtd experiments --out out/grid-timing')
 
 
 if __name__ == '__main__':

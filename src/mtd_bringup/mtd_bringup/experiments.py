@@ -7,6 +7,7 @@ the tables (CSV and Markdown) and the plots are written from all runs.
 """
 
 import csv
+import functools
 import json
 import multiprocessing
 import os
@@ -30,9 +31,15 @@ LABELS = {'krishna': 'Krishna', 'parker': 'Parker', 'sj': 'SJ', 'random': 'Rando
 CSV_COLUMNS = ('config', 'case', 'algorithm', 'runs', 'steps', 'k0', 'k1', 'k2', 'k3', 'k4plus', 'k1_ci95', 'A')
 
 
+@functools.lru_cache(maxsize=None)
+def _scenario(config):
+    """A worker runs many runs of each config: parse (and draw its obstacles) once."""
+    return load_scenario(config)
+
+
 def _run_task(task):
     config, case, algorithm, run, seed, steps, warmup = task
-    scenario = load_scenario(config)
+    scenario = _scenario(config)
     result = run_once(scenario, case, algorithm, seed, run, steps, warmup)
     s = result.summary()
     return {'config': config, 'case': case, 'algorithm': algorithm, 'run': run,

@@ -76,6 +76,8 @@ class World:
         A move that would cross an obstacle slides along it instead; if the
         slide crosses something too, the sensor stays put this step.
         """
+        if not commands.any():
+            return
         area, vmax = self.scenario.area, self.scenario.sensor_speed
         norm = np.hypot(commands[:, 0], commands[:, 1])
         scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)

@@ -161,14 +161,13 @@ class Evaluator(Node):
 
     def finish(self):
         measured = [self.counts[s] for s in sorted(self.counts)]
-        total_steps = self.warmup + self.steps
         summary = {
             'counts': [c.tolist() for c in measured],
             'complete': len(measured) == self.steps,
             'events': self.events,
             'dead': sorted({e['sensor'] for e in self.events if e.get('event') == 'timeout' and 'sensor' in e}),
             'dropped_messages': self.dropped,
-            'bandwidth': self.meter.rows(total_steps, total_steps * topics.STEP_NS / 1e9,
+            'bandwidth': self.meter.rows(self.steps, self.steps * topics.STEP_NS / 1e9,
                                          time.monotonic() - self.started),
         }
         if self.recorder is not None:

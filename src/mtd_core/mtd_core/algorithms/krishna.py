@@ -440,28 +440,27 @@ def _dp(values, nbr_t, start, first_move):
 
     Backward: J_{T-1} = values[T-1] and J_t(k) = values[t, k] + max_m J_{t+1}(nbr[k, m]),
     the best value collected from step t + 1 on when at k after step t + 1
-    (illegal moves lead to the sentinel node n of value -inf). Forward: from
-    the start follow the best move; among moves within _TIE of the best the
-    first in MOVES wins (stay first).
+    (illegal moves lead to the sentinel node n of value -inf); the best move
+    from every node is kept on the way. Forward: from the start follow the
+    kept moves. Among moves within _TIE of the best the first in MOVES wins
+    (stay first).
     """
     horizon, n = values.shape
     J = np.empty((horizon, n + 1))
     J[:, n] = -np.inf
     J[horizon - 1, :n] = values[horizon - 1]
+    choice = np.zeros((horizon, n), dtype=np.intp)
     for t in range(horizon - 2, -1, -1):
-        J[t, :n] = values[t] + J[t + 1][nbr_t].max(axis=0)
+        G = J[t + 1][nbr_t]                                    # (9, n): value of each move from each node
+        best = G.max(axis=0)
+        choice[t + 1] = np.argmax(G >= best - _TIE, axis=0)
+        J[t, :n] = values[t] + best
+    first = J[0][nbr_t[:, start]]
+    move = first_move if first_move is not None else int(np.argmax(first >= first.max() - _TIE))
     path = np.empty(horizon, dtype=np.intp)
-    node = start
-    for t in range(horizon):
-        options = nbr_t[:, node]
-        cand = J[t][options].tolist()
-        if t == 0 and first_move is not None:
-            move = first_move
-        else:
-            best = max(cand)
-            move = next(m for m, v in enumerate(cand) if v >= best - _TIE)
-        node = options[move]
-        path[t] = node
+    node = path[0] = nbr_t[move, start]
+    for t in range(1, horizon):
+        node = path[t] = nbr_t[choice[t, node], node]
     return path, float(J[0, path[0]])
 
 
