@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from mtd_bringup.processes import DomainLease
+from mtd_bringup.processes import DomainLease, clean_shared_memory
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
@@ -12,10 +12,16 @@ os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
 @pytest.fixture(scope='session', autouse=True)
 def _own_domain():
-    """The test process itself holds a domain, so an in-process rclpy context never hears a run."""
+    """The test process itself holds a domain, so an in-process rclpy context never hears a run.
+
+    Shared-memory ports that killed Fast DDS participants left behind (by an
+    earlier session, or a test that SIGKILLs a node) are cleaned before and after.
+    """
+    clean_shared_memory(dict(os.environ))
     with DomainLease() as lease:
         os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
         yield lease.domain_id
+    clean_shared_memory(dict(os.environ))
 
 
 @pytest.fixture

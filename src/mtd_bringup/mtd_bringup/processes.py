@@ -177,7 +177,9 @@ class ProcessGroup:
                 self.killed_any = True
         for proc in self.children.values():
             _signal_group(proc, signal.SIGKILL)
-        if self.killed_any:
+        # A child killed by a signal (by us, by a test, by the OOM killer) leaves its Fast DDS
+        # shared-memory ports behind, and later participants on them lose samples.
+        if self.killed_any or any(p.returncode is not None and p.returncode < 0 for p in self.children.values()):
             clean_shared_memory(self.env)
 
 
