@@ -32,3 +32,8 @@ def test_t_quantile_table_and_expansion():
 def test_aggregate_refuses_when_no_run_saw_a_target():
     with pytest.raises(ValueError):
         metrics.aggregate([metrics.summarize_run(np.zeros((5, 3), dtype=int))])
+
+
+def test_detection_counts_from_id_lists():
+    counts = metrics.detection_counts([5, 6, 7, 8], [[5, 6], [6, 9], [6]], 3)
+    assert counts.tolist() == [2, 1, 0, 1]      # 7, 8 unseen; 5 once; 6 three times; 9 is not a target

@@ -139,12 +139,8 @@ class _Recount:
             return
         targets = self.truth.pop(step)
         del self.seen[step]
-        ids = targets[:, 0].astype(np.int64)
-        per_target = np.zeros(len(ids), dtype=np.int64)
-        for sensor_ids, _ in seen.values():
-            per_target += np.isin(ids, sensor_ids)
         if step not in self.counts:     # a repeated step keeps its first count, as recorded.setdefault does
-            self.counts[step] = np.bincount(per_target, minlength=self.n + 1)
+            self.counts[step] = metrics.detection_counts(targets[:, 0], [ids for ids, _ in seen.values()], self.n)
             self.positions[step] = np.array([seen[i][1] for i in sorted(seen)])
             self.counted_truth[step] = targets
 

@@ -32,6 +32,20 @@ def t975(df):
     return z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df ** 2)
 
 
+def detection_counts(target_ids, seen_ids, n_sensors):
+    """counts[k] = how many of `target_ids` exactly k of the sensors' `seen_ids` lists hold, k = 0 .. n.
+
+    What the evaluator and `mtd report` compute from the world's ground truth
+    and the sensors' observations (the in-process engine counts the same from
+    its visibility matrix).
+    """
+    target_ids = np.asarray(target_ids, dtype=np.int64)
+    per_target = np.zeros(len(target_ids), dtype=np.int64)
+    for ids in seen_ids:
+        per_target += np.isin(target_ids, ids)
+    return np.bincount(per_target, minlength=n_sensors + 1)
+
+
 @dataclasses.dataclass(frozen=True)
 class RunSummary:
     fractions: np.ndarray    # (S + 1,) mean f_k over the steps that had targets

@@ -20,7 +20,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String, UInt32MultiArray
 
-from mtd_core import bandwidth
+from mtd_core import bandwidth, metrics
 from mtd_core.algorithms import REGISTRY
 from mtd_core.scenario import ScenarioError, load_scenario
 from mtd_interfaces import convert, topics
@@ -122,10 +122,7 @@ class Evaluator(Node):
             return
         ids = self.truth.pop(step)
         del self.seen[step]
-        per_target = np.zeros(len(ids), dtype=np.int64)
-        for sensor_ids in seen.values():
-            per_target += np.isin(ids, sensor_ids)
-        counts = np.bincount(per_target, minlength=self.n + 1)
+        counts = metrics.detection_counts(ids, seen.values(), self.n)
         msg = convert.histogram_msg(step, counts)
         if self.histogram_pub is not None:
             self.histogram_pub.publish(msg)
