@@ -83,7 +83,11 @@ TABLE = (
 )
 
 PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}
-READER_PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED_IN, 'LOCKSTEP': LOCKSTEP_IN, 'VIEW': VIEW}
+#: The recorder must keep up with every topic: a volatile reader of depth 10 that
+#: falls 10 messages behind (the evaluator is the busiest node) silently drops.
+RECORDING_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+READER_PROFILES = {'CLOCK': RECORDING_IN, 'LATCHED': LATCHED_IN, 'LOCKSTEP': LOCKSTEP_IN, 'VIEW': RECORDING_IN}
 
 
 def graph(n_sensors, readers=False):
