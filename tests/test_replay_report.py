@@ -291,9 +291,10 @@ def test_kill_9_of_the_recording_evaluator_loses_at_most_the_open_chunk(tmp_path
     assert Counter(m.topic for m in reader)[topics.TARGETS] > 0 and reader.truncated
     result = report.analyse(path)
     assert result.truncated and result.partial and result.mismatches == []
-    # Lost: the open chunk (the recorder closes one every 10 steps, on the first message of the step), the
+    # Lost: the open chunk (the recorder closes one every 5 steps, on the first message of the step), the
     # histogram of the step before it (written after that message), and the 2 steps the world may run
-    # ahead of the evaluator (it waits for the histogram of t - 1 before publishing t + 1).
+    # ahead of the evaluator (it waits for the histogram of t - 1 before publishing t + 1), and what was
+    # still queued for the recorder: at most about 1 s of sim time (10 steps) plus those 3.
     assert world_last - 13 <= result.last_step <= world_last
     proc = mtd('report', str(path), '--out', str(tmp_path / 'out'))
     assert proc.returncode == 0, proc.stderr

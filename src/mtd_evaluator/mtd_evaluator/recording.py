@@ -3,7 +3,8 @@
 Used by the evaluator node (raw CDR straight off the subscriptions) and by
 `mtd sim --bag` (messages built by the same converters), so both write the
 same file. Chunks are closed every `flush_steps` steps, so a recorder
-killed with SIGKILL loses at most that much sim time (1 s by default).
+killed with SIGKILL loses the open chunk (0.5 s of sim time by default) and
+what was still on its way to it: about 1 s in all.
 """
 
 import struct
@@ -34,7 +35,7 @@ def stamp_ns(topic, data):
 
 
 class RunRecorder:
-    def __init__(self, path, scenario, run_info, flush_steps=10):
+    def __init__(self, path, scenario, run_info, flush_steps=5):
         self.flush_steps = flush_steps
         self.types = {}
         meta = {'mtd': {'scenario': scenario.name, 'scenario_yaml': scenario.text,
