@@ -161,7 +161,8 @@ def test_malformed_and_hostile_messages_on_every_topic_are_dropped(algorithm, tm
     hostile = []
 
     def start_hostile(domain_id, procs):
-        hostile.append(subprocess.Popen([sys.executable, str(script), '12'], env=isolated_env(domain_id),
+        # It floods until the run is over (killed below), however slowly the machine starts the nodes.
+        hostile.append(subprocess.Popen([sys.executable, str(script), '600'], env=isolated_env(domain_id),
                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
 
     try:

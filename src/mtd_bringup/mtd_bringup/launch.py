@@ -71,8 +71,12 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
             if procs.children['world'].returncode != 0:
                 raise LaunchError(f'the world failed (exit {procs.children["world"].returncode}): '
                                   f'{procs.log_tail("world")}')
-            if not procs.wait(['evaluator'], 30.0) or not summary_path.exists():
-                raise LaunchError(f'the evaluator wrote no summary: {procs.log_tail("evaluator")}')
+            if not procs.wait(['evaluator'], 30.0):
+                raise LaunchError(f'the evaluator did not finish within 30 s of the world: '
+                                  f'{procs.log_tail("evaluator")}')
+            if not summary_path.exists():
+                raise LaunchError(f'the evaluator exited (code {procs.children["evaluator"].returncode}) '
+                                  f'without a summary: {procs.log_tail("evaluator")}')
             procs.wait([n for n in procs.children if n.startswith('agent_')], 5.0)
             return json.loads(summary_path.read_text())
         finally:

@@ -58,6 +58,7 @@ class Evaluator(Node):
         self.shares = bool(REGISTRY[run_info['algorithm']].shares) if run_info['algorithm'] in REGISTRY else True
         self.last_heard = {}
         self.end = None
+        self.end_heard_at = None
         self.started = time.monotonic()
         self.finished = Future()
         self.timer = self.create_timer(0.1, self.on_timer)
@@ -130,31 +131,46 @@ class Evaluator(Node):
             self.recorder.write(topics.HISTOGRAM, msg, step * topics.STEP_NS)
         if step >= self.warmup:
             self.counts[step] = counts
+        if step == self.warmup + self.steps - 1 and self.end_heard_at is None:
+            self.end_heard_at = time.monotonic()
+            self.finish_when_drained()
 
     def on_event(self, msg):
         event = json.loads(msg.data)
         if not isinstance(event, dict):
             raise ValueError('event is not a JSON object')
+        if event.get('event') == 'end' and not isinstance(event.get('dead', []), list):
+            raise ValueError("the end event's 'dead' is not a list")
         self.events.append(event)
         if event.get('event') == 'end' and not self.finished.done():
             self.end = event
-            self.end_heard_at = time.monotonic()
+            self.end_heard_at = self.end_heard_at or time.monotonic()
             self.finish_when_drained()
 
     def finish_when_drained(self):
         """Finish once every live agent's last command (and peer message) is in, or after a grace period.
 
-        The world's end event can overtake the agents' last messages on their
-        own topics; metering and recording them all is the point.
+        The run is over when the last step is evaluated or the world's end
+        event arrives, whichever comes first: a world that exits at once can
+        take its end event with it. The end event can also overtake the
+        agents' last messages on their own topics; metering and recording them
+        all is the point.
         """
-        if self.end is None or self.finished.done():
+        if self.end_heard_at is None or self.finished.done():
             return
         last = self.warmup + self.steps - 1
-        live = set(range(self.n)) - set(self.end.get('dead', []))
+        live = set(range(self.n)) - self.dead()
         kinds = ('cmd', 'peer') if self.shares else ('cmd',)
         drained = all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
         if drained or time.monotonic() - self.end_heard_at > self.drain_timeout:
             self.finish()
+
+    def dead(self):
+        """The sensors the world declared dead, from its timeout events and its end event."""
+        dead = {e['sensor'] for e in self.events if e.get('event') == 'timeout' and isinstance(e.get('sensor'), int)}
+        if self.end is not None:
+            dead.update(s for s in self.end.get('dead', []) if isinstance(s, int))
+        return dead
 
     def finish(self):
         measured = [self.counts[s] for s in sorted(self.counts)]
@@ -162,7 +178,7 @@ class Evaluator(Node):
             'counts': [c.tolist() for c in measured],
             'complete': len(measured) == self.steps,
             'events': self.events,
-            'dead': sorted({e['sensor'] for e in self.events if e.get('event') == 'timeout' and 'sensor' in e}),
+            'dead': sorted(self.dead()),
             'dropped_messages': self.dropped,
             'bandwidth': self.meter.rows(self.steps, self.steps * topics.STEP_NS / 1e9,
                                          time.monotonic() - self.started),

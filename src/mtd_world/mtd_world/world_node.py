@@ -15,6 +15,7 @@ from functools import partial
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray, TwistStamped
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
@@ -43,6 +44,7 @@ class WorldNode(Node):
         self.startup_timeout = self.declare_parameter('startup_timeout', 30.0).value
         self.marker_period = self.declare_parameter('marker_period', 10).value
         self.wait_for_evaluator = self.declare_parameter('wait_for_evaluator', True).value
+        self.end_ack_timeout = self.declare_parameter('end_ack_timeout', 3.0).value
         if case not in CASES:
             raise ScenarioError(f'parameter case: must be one of {", ".join(CASES)}, got {case!r}')
         self.scenario = load_scenario(scenario_name)
@@ -178,6 +180,13 @@ class WorldNode(Node):
             return
         self.publish_step()
 
+    def deliver_end(self):
+        """Stay until every reader has acknowledged the end event: exiting at once can take it with us.
+
+        A reader of a killed agent never acknowledges, hence the bound.
+        """
+        self.events_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
+
     def report(self, event, **fields):
         self.events_pub.publish(String(data=json.dumps({'event': event, **fields})))
 
@@ -188,7 +197,7 @@ def main(args=None):
     try:
         node = WorldNode()
         rclpy.spin_until_future_complete(node, node.finished)
-        time.sleep(0.2)
+        node.deliver_end()
     except ScenarioError as exc:
         print(f'mtd_world: error: {exc}', file=sys.stderr)
         sys.exit(2)
