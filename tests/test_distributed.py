@@ -38,6 +38,10 @@ def test_distributed_run_equals_in_process_run(algorithm):
     case = 'unknown' if algorithm == 'sj' else 'known'
     scenario, summary = _launch('standard', case, algorithm, 3)
     assert summary['complete'] and summary['dead'] == [], summary['events']
+    # In lockstep from the first step: the world started with the evaluator, not after giving up on it.
+    start = [e for e in summary['events'] if e.get('event') == 'start']
+    assert start == [{'event': 'start', 'steps': WARMUP + STEPS, 'sensors': scenario.n_sensors,
+                      'live': list(range(scenario.n_sensors)), 'evaluator': True}]
     np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, case, algorithm, 3))
 
 

@@ -14,6 +14,7 @@ from functools import partial
 
 import numpy as np
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -35,7 +36,7 @@ class Evaluator(Node):
         warmup = self.declare_parameter('warmup', -1).value
         self.summary_path = self.declare_parameter('summary_path', '').value
         bag_path = self.declare_parameter('bag_path', '').value
-        self.startup_timeout = self.declare_parameter('startup_timeout', 25.0).value
+        self.startup_timeout = self.declare_parameter('startup_timeout', 100.0).value
         self.drain_timeout = self.declare_parameter('drain_timeout', 2.0).value
         run_info = {'case': self.declare_parameter('case', 'known').value,
                     'algorithm': self.declare_parameter('algorithm', '').value,
@@ -61,7 +62,8 @@ class Evaluator(Node):
         self.end_heard_at = None
         self.started = time.monotonic()
         self.finished = Future()
-        self.timer = self.create_timer(0.1, self.on_timer)
+        # A watchdog in wall time: on sim time it would wait for /clock, which waits for this node.
+        self.timer = self.create_timer(0.1, self.on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.histogram_pub = None
         self.graph = [g for g in topics.graph(self.n, readers=True) if g[0] != topics.HISTOGRAM]
         self.subs = [self.create_subscription(topics.message_class(msg_type), topic, partial(self.on_raw, topic),
@@ -83,7 +85,9 @@ class Evaluator(Node):
         ready = all(subs[topics.command_topic(i)].get_publisher_count() >= 1 for i in range(self.n))
         if self.shares:
             ready = ready and subs[topics.PEERS].get_publisher_count() >= self.n
-        if ready or time.monotonic() - self.started > self.startup_timeout:
+        waited = time.monotonic() - self.started
+        if ready or waited > self.startup_timeout:
+            self.get_logger().info(f'joined after {waited:.1f} s' + ('' if ready else ' without every agent'))
             self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP,
                                                        event_callbacks=topics.QUIET_PUB)
 

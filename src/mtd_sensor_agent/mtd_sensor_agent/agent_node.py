@@ -16,6 +16,7 @@ from functools import partial
 
 import rclpy
 from geometry_msgs.msg import TwistStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
@@ -56,7 +57,8 @@ class SensorAgent(Node):
         self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED_IN)
         self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP_IN,
                                                    event_callbacks=topics.QUIET_SUB)
-        self.timer = self.create_timer(0.05, self.on_timer)
+        # A watchdog in wall time: sim time stands still while the world waits for this agent.
+        self.timer = self.create_timer(0.05, self.on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_obstacles(self, msg):
         if self.algorithm is not None:

@@ -41,7 +41,7 @@ class WorldNode(Node):
         steps = self.declare_parameter('steps', 0).value
         warmup = self.declare_parameter('warmup', -1).value
         self.agent_timeout = self.declare_parameter('agent_timeout', 5.0).value
-        self.startup_timeout = self.declare_parameter('startup_timeout', 30.0).value
+        self.startup_timeout = self.declare_parameter('startup_timeout', 120.0).value
         self.marker_period = self.declare_parameter('marker_period', 10).value
         self.wait_for_evaluator = self.declare_parameter('wait_for_evaluator', True).value
         self.end_ack_timeout = self.declare_parameter('end_ack_timeout', 3.0).value
@@ -89,18 +89,30 @@ class WorldNode(Node):
             self.time_out()
 
     def wait_for_graph(self):
+        """Start once every agent and the evaluator are matched.
+
+        An agent missing after `startup_timeout` is reported as never joined
+        and the run goes on without it. The evaluator is waited for as long as
+        it takes (unless `wait_for_evaluator` is false): a run it does not see
+        from the first step has no result.
+        """
         missing = [i for i in self.live
                    if self.command_subs[i].get_publisher_count() < 1
                    or self.observation_pubs[i].get_subscription_count() < 1]
         evaluator = self.histogram_sub.get_publisher_count() > 0 and self.targets_pub.get_subscription_count() > 0
         waited = time.monotonic() - self.started_at
-        if (missing or (self.wait_for_evaluator and not evaluator)) and waited < self.startup_timeout:
+        if missing and waited < self.startup_timeout:
+            return
+        if self.wait_for_evaluator and not evaluator:
+            self.get_logger().warning('waiting for the evaluator (wait_for_evaluator:=false runs without one)',
+                                      throttle_duration_sec=10.0, skip_first=True)
             return
         for i in missing:
             self.report('timeout', sensor=i, step=0, reason='never joined')
             self.live.discard(i)
         self.evaluator_live = evaluator and self.wait_for_evaluator
-        self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live))
+        self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live),
+                    evaluator=self.evaluator_live)
         self.stepping_since = time.monotonic()
         self.publish_step()
 
