@@ -33,7 +33,6 @@ Output: `OUT/bandwidth.csv` (one row per point and engine, columns
 """
 
 import argparse
-import csv
 import dataclasses
 import functools
 import multiprocessing
@@ -51,6 +50,7 @@ from mtd_core.progress import Progress
 from mtd_core.scenario import CASES, load_scenario, parse_scenario
 
 from .errors import UsageError
+from .report_format import write_csv
 
 ALGORITHMS = ('sj', 'krishna', 'parker')
 RATES = (0.0125, 0.025, 0.05, 0.1)
@@ -203,14 +203,6 @@ def distributed_sweep(points, runs, steps, seed=1, case='known', agent_timeout=2
                     progress()
             rows.append(point_row((algorithm, sources, rate, sensors), outs, case, steps, DISTRIBUTED))
     return rows
-
-
-def write_csv(rows, path):
-    with open(path, 'w', newline='') as f:
-        writer = csv.writer(f)
-        writer.writerow(CSV_COLUMNS)
-        for r in rows:
-            writer.writerow([r[c] if isinstance(r[c], (str, int)) else f'{r[c]:.6g}' for c in CSV_COLUMNS])
 
 
 # ---------------------------------------------------------------- reporting
@@ -455,10 +447,10 @@ def main(args):
                 rows += distributed_sweep(points, runs, args.steps, args.seed, args.case, args.agent_timeout,
                                           progress=bar.advance)
             except LaunchError as exc:
-                write_csv(rows, out / 'bandwidth.csv')
+                write_csv(rows, CSV_COLUMNS, out / 'bandwidth.csv', '.6g')
                 print(f'mtd bandwidth: error: {exc}', file=sys.stderr)
                 return 1
-    write_csv(rows, out / 'bandwidth.csv')
+    write_csv(rows, CSV_COLUMNS, out / 'bandwidth.csv', '.6g')
     plot(rows, out / 'bandwidth.png')
     print(f'Agent-to-agent bandwidth: serialized CDR bytes per step, {runs} runs x '
           f'{args.steps} steps per point, {args.case} case, seed {args.seed}; one step = {STEP_S} sim-s')

@@ -6,7 +6,6 @@ parameters so a resume never mixes runs of different settings. At the end
 the tables (CSV and Markdown) and the plots are written from all runs.
 """
 
-import csv
 import functools
 import json
 import multiprocessing
@@ -23,6 +22,7 @@ from mtd_core.progress import Progress
 from mtd_core.scenario import CASES, load_scenario
 
 from .errors import UsageError
+from .report_format import write_csv
 
 CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles', 'sources4')
 BASELINES = ('random', 'stationary', 'local')
@@ -89,14 +89,6 @@ def aggregate_rows(done, configs, cases, algorithms):
     return rows
 
 
-def write_csv(rows, path):
-    with open(path, 'w', newline='') as f:
-        writer = csv.writer(f)
-        writer.writerow(CSV_COLUMNS)
-        for r in rows:
-            writer.writerow([r[c] if isinstance(r[c], (str, int)) else f'{r[c]:.6f}' for c in CSV_COLUMNS])
-
-
 def markdown_tables(rows, configs):
     titles = {'standard': 'Table 2(a): standard test case (5 sensors, 5 obstacles, 2 sources, FOV 60)',
               'fov75': 'Table 2(b): FOV increased to 75', 'fov30': 'Table 2(c): FOV decreased to 30',
@@ -149,7 +141,7 @@ def main(args):
                     done[_key(row)] = row
                     bar.advance()
     rows = aggregate_rows(done, configs, cases, algorithms)
-    write_csv(rows, out / 'table2.csv')
+    write_csv(rows, CSV_COLUMNS, out / 'table2.csv')
     (out / 'table2.md').write_text(markdown_tables(rows, configs))
     from . import plots
     plots.k_histograms(rows, configs, out / 'k_histograms.png')

@@ -176,7 +176,7 @@ def main(args):
             topics.message_class(msg_type)
     except BagError as exc:
         raise UsageError(str(exc)) from None
-    except (ImportError, AttributeError, ValueError) as exc:
+    except ValueError as exc:
         raise UsageError(f'{args.bag}: a recorded type has no Python message class here: {exc}') from None
     if not rec.messages:
         raise UsageError(f'{args.bag}: the bag holds no complete chunk of messages')

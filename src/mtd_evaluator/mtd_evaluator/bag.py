@@ -18,7 +18,6 @@ the complete chunks and sets ``truncated``.
 
 from __future__ import annotations
 
-import importlib
 import io
 import os
 import re
@@ -38,6 +37,8 @@ from mcap.writer import LIBRARY_IDENTIFIER as _MCAP_LIBRARY
 from mcap.writer import Writer
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
+
+from mtd_interfaces.topics import message_class, split_type
 
 __all__ = [
     'BagError',
@@ -89,19 +90,11 @@ class BagMessage(NamedTuple):
 # so the schema text matches what `ros2 bag record` stores. 'wstring' is
 # added: rosbag2 would look for a 'pkg/wstring' .msg and fail.
 _FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
-_TYPE_NAME = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/(?:msg/)?([a-zA-Z][a-zA-Z0-9_]*)$')
 _PRIMITIVES = frozenset({
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
     'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring',
 })
 _SEPARATOR = '=' * 80
-
-
-def _split_type(msg_type: str) -> tuple[str, str]:
-    match = _TYPE_NAME.match(msg_type)
-    if not match:
-        raise ValueError(f'not a ROS 2 message type name: {msg_type!r}')
-    return match.group(1), match.group(2)
 
 
 def _share_dirs(package: str) -> list[Path]:
@@ -121,7 +114,7 @@ def _share_dirs(package: str) -> list[Path]:
 
 
 def _msg_text(msg_type: str) -> str:
-    package, name = _split_type(msg_type)
+    package, name = split_type(msg_type)
     candidates = [d / 'msg' / f'{name}.msg' for d in _share_dirs(package)]
     for candidate in candidates:
         if candidate.is_file():
@@ -154,7 +147,7 @@ def message_definition(msg_type: str) -> str:
             raise ValueError(f'message definition of {msg_type} nests too deeply')
         text = _msg_text(type_name)
         parts = [text]
-        for dep in _dependencies(text, _split_type(type_name)[0]):
+        for dep in _dependencies(text, split_type(type_name)[0]):
             if dep not in seen:
                 seen.add(dep)
                 parts.append(f'\n{_SEPARATOR}\nMSG: {dep}\n')
@@ -162,14 +155,6 @@ def message_definition(msg_type: str) -> str:
         return ''.join(parts)
 
     return expand(msg_type, 50)
-
-
-def _message_class(msg_type: str) -> type:
-    package, name = _split_type(msg_type)
-    try:
-        return getattr(importlib.import_module(f'{package}.msg'), name)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f'no Python message class for {msg_type}: {exc}') from None
 
 
 # --- QoS ---------------------------------------------------------------------
@@ -389,7 +374,7 @@ class BagWriter:
         if topic in self._channels:
             raise ValueError(f'topic {topic} is already registered')
         qos_yaml = qos_profiles_yaml(qos)
-        cls = _message_class(msg_type)
+        cls = message_class(msg_type)
         schema_id = self._schema_ids.get(msg_type)
         if schema_id is None:
             schema_id = self._writer.register_schema(

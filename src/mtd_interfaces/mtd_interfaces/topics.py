@@ -4,6 +4,9 @@ The README's topic table is written from this module; the nodes, the
 recorder and the replayer all take names and profiles from here.
 """
 
+import importlib
+import re
+
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -33,6 +36,9 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 #: profiles always match. The user-facing topics keep the default warnings.
 QUIET_PUB = PublisherEventCallbacks(use_default_callbacks=False)
 QUIET_SUB = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+#: 'pkg/msg/Type' or 'pkg/Type', as schemas and .msg dependencies name types.
+_TYPE_NAME = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/(?:msg/)?([a-zA-Z][a-zA-Z0-9_]*)$')
 
 STEP_NS = 100_000_000          # one world step is 0.1 s of sim time
 
@@ -116,8 +122,21 @@ def qos_dict(profile):
     }
 
 
+def split_type(msg_type):
+    """('pkg', 'Type') of 'pkg/msg/Type' or 'pkg/Type'; ValueError for anything else."""
+    match = _TYPE_NAME.match(msg_type)
+    if not match:
+        raise ValueError(f'not a ROS 2 message type name: {msg_type!r}')
+    return match.group(1), match.group(2)
+
+
 def message_class(msg_type):
-    """The Python class of 'pkg/msg/Type'."""
-    import importlib
-    package, _, name = msg_type.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
+    """The Python class of 'pkg/msg/Type' (or 'pkg/Type'); ValueError names what is missing.
+
+    The name is checked first: it may come from a bag, and a bag may be hostile.
+    """
+    package, name = split_type(msg_type)
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f'no Python message class for {msg_type}: {exc}') from None

@@ -451,17 +451,18 @@ def _dp(values, nbr_t, start, first_move):
     J[horizon - 1, :n] = values[horizon - 1]
     choice = np.zeros((horizon, n), dtype=np.intp)
     for t in range(horizon - 2, -1, -1):
-        G = J[t + 1][nbr_t]                                    # (9, n): value of each move from each node
-        best = G.max(axis=0)
-        choice[t + 1] = np.argmax(G >= best - _TIE, axis=0)
-        J[t, :n] = values[t] + best
-    first = J[0][nbr_t[:, start]]
-    move = first_move if first_move is not None else int(np.argmax(first >= first.max() - _TIE))
-    path = np.empty(horizon, dtype=np.intp)
-    node = path[0] = nbr_t[move, start]
+        G = J[t + 1].take(nbr_t)                               # (9, n): value of each move from each node
+        best = np.maximum.reduce(G, axis=0)
+        choice[t + 1] = (G >= best - _TIE).argmax(axis=0)
+        np.add(values[t], best, out=J[t, :n])
+    first = J[0].take(nbr_t[:, start])
+    move = first_move if first_move is not None else int((first >= first.max() - _TIE).argmax())
+    node = int(nbr_t[move, start])
+    path = [node]
     for t in range(1, horizon):
-        node = path[t] = nbr_t[choice[t, node], node]
-    return path, float(J[0, path[0]])
+        node = int(nbr_t[choice[t, node], node])
+        path.append(node)
+    return np.array(path, dtype=np.intp), float(J[0, path[0]])
 
 
 @dataclasses.dataclass(frozen=True)
