@@ -113,9 +113,9 @@ def test_two_launches_at_once_stay_apart():
     for (alg, seed), proc, (out, err) in zip(runs, procs, outputs):
         assert proc.returncode == 0, err
         result = json.loads(out)
+        assert result['dead'] == [[]] and result['complete'] == [True], result
         sim = run_once(scenario, 'known', alg, seed, 0, STEPS, WARMUP).summary()
-        np.testing.assert_allclose(result['k'], np.round(sim.fractions, 6), atol=1e-9)
-        assert result['dead'] == [[]]
+        np.testing.assert_allclose(result['k'], np.round(sim.fractions, 6), atol=1e-9, err_msg=str(result))
 
 
 HOSTILE = r'''

@@ -93,7 +93,7 @@ def main(args):
     steps = args.steps or scenario.steps
     warmup = scenario.warmup if args.warmup is None else args.warmup
     signal.signal(signal.SIGTERM, _raise_interrupt)
-    summaries, dead, bags = [], [], []
+    summaries, dead, complete, bags = [], [], [], []
     with Progress(args.runs, label=f'launch {args.algorithm}/{args.case}') as bar:
         for run in range(args.runs):
             bag = None
@@ -111,12 +111,13 @@ def main(args):
                 return 1
             summaries.append(metrics.summarize_run(np.array(summary['counts']).reshape(-1, scenario.n_sensors + 1)))
             dead.append(summary['dead'])
+            complete.append(summary['complete'])
             bar.advance()
     agg = metrics.aggregate(summaries)
     if args.json:
         out = agg.as_dict()
         out.update(scenario=scenario.name, case=args.case, algorithm=args.algorithm, seed=args.seed,
-                   dead=dead, bags=bags)
+                   dead=dead, complete=complete, bags=bags)
         print(json.dumps(out))
     else:
         title = (f'{scenario.name} / {args.case} / {args.algorithm} (distributed): '
@@ -125,6 +126,9 @@ def main(args):
         for run, d in enumerate(dead):
             if d:
                 print(f'  run {run}: sensors {d} stopped answering and were held stationary')
+        for run, ok in enumerate(complete):
+            if not ok:
+                print(f'  run {run}: the evaluator missed steps; its histogram covers the steps it saw')
         for bag in bags:
             print(f'  bag: {bag}')
     return 0
