@@ -157,6 +157,20 @@ def test_sensor_follows_a_seen_target_leaving_its_view():
     assert (np.abs(agent.plan - path) <= info.fov / 2).all()
 
 
+def test_with_nothing_in_sight_the_kept_static_path_is_the_dp_optimum():
+    info = _info(area=200.0)
+    agent = _agent(info, rays=2000, transit_samples=2000)
+    planner, cell = agent.planner, agent.planner.lattice.cell
+    for node in [(47, 47), (3, 90), (60, 12)]:
+        pos = np.array(node) * cell
+        agent.decide(Observation(0, 0, pos, np.zeros((0, 5))))
+        win = planner.window(*node)
+        values = np.repeat(win.base[None, :], agent.horizon, axis=0)
+        best, _ = K.optimal_path(values, win.nbr_t.T, win.centre)
+        assert np.array_equal(agent.plan, win.xy[best])
+        assert np.array_equal(planner.static_path(*node, None), best)
+
+
 def test_overlap_penalty_steers_off_a_higher_priority_plan():
     info = _info(area=200.0, sensors=2)
     cell = K.Krishna.defaults['cell'] or info.sensor_speed / math.sqrt(2)

@@ -42,3 +42,20 @@ def test_bad_arguments_exit_2(bad):
     proc = mtd('sim', *bad)
     assert proc.returncode == 2
     assert 'Traceback' not in proc.stderr
+
+
+def test_progress_off_a_terminal_prints_a_line_at_every_tenth_of_long_work():
+    import io
+
+    from mtd_core.progress import Progress
+    stream = io.StringIO()
+    with Progress(25, 'grid', stream=stream) as bar:
+        for _ in range(25):
+            bar.advance()
+    lines = stream.getvalue().splitlines()
+    assert [line.split(' after')[0] for line in lines] == [f'grid: {d}/25' for d in (3, 5, 8, 10, 13, 15, 18, 20, 23, 25)]
+    short = io.StringIO()
+    with Progress(5, 'sim', stream=short) as bar:
+        for _ in range(5):
+            bar.advance()
+    assert short.getvalue() == ''

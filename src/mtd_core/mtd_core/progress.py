@@ -1,7 +1,14 @@
-"""A dependency-free progress bar on stderr, shown only when stderr is a terminal."""
+"""A dependency-free progress bar on stderr.
+
+On a terminal it redraws one line; elsewhere (a CI log, nohup, a pipe) work of
+at least `LINES_FROM` items prints a plain line at every tenth, so a long job
+still says how far it is.
+"""
 
 import sys
 import time
+
+LINES_FROM = 10
 
 
 class Progress:
@@ -10,6 +17,7 @@ class Progress:
         self.label = label
         self.stream = stream or sys.stderr
         self.enabled = self.stream.isatty() if enabled is None else enabled
+        self.lines = not self.enabled and enabled is None and self.total >= LINES_FROM
         self.done = 0
         self.start = time.monotonic()
         self._last_draw = 0.0
@@ -20,6 +28,11 @@ class Progress:
         if self.enabled and (now - self._last_draw > 0.1 or self.done >= self.total):
             self._last_draw = now
             self._draw(now)
+        elif self.lines and self.done * 10 // self.total > (self.done - n) * 10 // self.total:
+            elapsed = now - self.start
+            eta = elapsed * (self.total - self.done) / max(self.done, 1)
+            self.stream.write(f'{self.label}: {self.done}/{self.total} after {elapsed:.0f} s, eta {eta:.0f} s\n')
+            self.stream.flush()
 
     def _draw(self, now):
         frac = min(self.done / self.total, 1.0)

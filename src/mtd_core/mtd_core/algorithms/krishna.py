@@ -510,6 +510,8 @@ class _Planner:
         self.ar = np.arange(lat.block)
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
+        # A sensor with nothing in sight and no peer nearby plans on the static values alone.
+        self.static_path = functools.lru_cache(maxsize=16384)(self._static_path)
         # Density cells from which a target may meet an obstacle within T steps.
         m = self.model
         centres = np.stack(np.meshgrid(m.centres_x, m.centres_y, indexing='ij'), axis=-1).reshape(-1, 2)
@@ -535,6 +537,12 @@ class _Planner:
                       wx=self._axis(lat.origin_x[gi] - x0, lat.weight_x[gi], x1 - x0),
                       wy=self._axis(lat.origin_y[gj] - y0, lat.weight_y[gj], y1 - y0),
                       centre=n // 2)
+
+    def _static_path(self, i0, j0, first_move):
+        win = self.window(i0, j0)
+        path, _ = _dp(np.repeat(win.base[None, :], self.horizon, axis=0), win.nbr_t, win.centre, first_move)
+        path.flags.writeable = False
+        return path
 
     def _axis(self, origin, weight, size):
         """(len(origin), size) per-axis weights of block cells origin + a, in window cell coordinates."""
@@ -729,20 +737,26 @@ class Krishna(Algorithm):
     # -- values of the window's nodes at steps 1..T ------------------------
 
     def _values(self, obs, win, pos):
-        """(T, n): expected targets seen from each window node after each of the next T steps."""
+        """(T, n): expected targets seen from each window node after each of the next T steps.
+
+        None when they are the window's static values alone (no target in
+        sight, no higher-priority plan nearby): the planner keeps those paths.
+        """
         planner, T = self.planner, self.horizon
-        values = np.repeat(win.base[None, :], T, axis=0)
         covered = None
         peers = self._peer_nodes(obs, pos) if self.penalty > 0 else None
         if peers is not None:
             covered = planner.covered_cells(win, *peers)
-            if covered.any():
-                x0, x1, y0, y1 = win.cells
-                lost = covered * planner.model.expected[x0:x1, y0:y1]
-                values -= self.penalty * planner.seen_value(win, lost)
-            else:
+            if not covered.any():
                 covered = None
         targets = np.asarray(obs.targets, dtype=float).reshape(-1, 5)
+        if covered is None and not len(targets):
+            return None
+        values = np.repeat(win.base[None, :], T, axis=0)
+        if covered is not None:
+            x0, x1, y0, y1 = win.cells
+            lost = covered * planner.model.expected[x0:x1, y0:y1]
+            values -= self.penalty * planner.seen_value(win, lost)
         if len(targets):
             values += self._target_values(targets, win, covered)
         return values
@@ -791,7 +805,11 @@ class Krishna(Algorithm):
             return np.zeros(2)
         win = self.planner.window(i0, j0)
         values = self._values(obs, win, pos)
-        path, _ = _dp(values, win.nbr_t, win.centre, None if on_node else STAY)
+        first_move = None if on_node else STAY
+        if values is None:
+            path = self.planner.static_path(i0, j0, first_move)
+        else:
+            path, _ = _dp(values, win.nbr_t, win.centre, first_move)
         self.plan = win.xy[path]
         return self.plan[0] - pos
 
