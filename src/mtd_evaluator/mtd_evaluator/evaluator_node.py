@@ -154,11 +154,11 @@ class Evaluator(Node):
     def finish_when_drained(self):
         """Finish once every live agent's last command (and peer message) is in, or after a grace period.
 
-        The run is over when the last step is evaluated or the world's end
-        event arrives, whichever comes first: a world that exits at once can
-        take its end event with it. The end event can also overtake the
-        agents' last messages on their own topics; metering and recording them
-        all is the point.
+        The run is over when the world's end event and the agents' last
+        messages are in; if the end event does not come (a world that exits at
+        once can take it with it), `drain_timeout` after the last step was
+        evaluated. The end event can also overtake the agents' last messages
+        on their own topics; metering and recording them all is the point.
         """
         if self.end_heard_at is None or self.finished.done():
             return
@@ -166,7 +166,7 @@ class Evaluator(Node):
         live = set(range(self.n)) - self.dead()
         kinds = ('cmd', 'peer') if self.shares else ('cmd',)
         drained = all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
-        if drained or time.monotonic() - self.end_heard_at > self.drain_timeout:
+        if (drained and self.end is not None) or time.monotonic() - self.end_heard_at > self.drain_timeout:
             self.finish()
 
     def dead(self):
