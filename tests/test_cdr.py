@@ -162,3 +162,15 @@ def test_the_in_process_engine_passes_on_exactly_what_the_wire_carries():
     for ours, wire in zip(transmit(messages), [decode_rows(encode_rows(m), m.step) for m in messages]):
         assert (ours.sensor_id, ours.step, ours.position, ours.goal) == (wire.sensor_id, wire.step, wire.position, wire.goal)
         assert ours.targets.tobytes() == wire.targets.tobytes() and ours.plan.tobytes() == wire.plan.tobytes()
+
+
+def test_run_events_round_trip_and_malformed_ones_are_refused_with_one_line():
+    from std_msgs.msg import String
+    end = convert.decode_event(convert.event_msg('end', steps=150, dead=[2], wall_s=1.5))
+    assert end == {'event': 'end', 'steps': 150, 'dead': [2], 'wall_s': 1.5}
+    for bad in ['{not json', '[1, 2]', '{"steps": 3}', '{"event": 7}', '{"event": "end", "dead": 5}',
+                '{"event": "end", "dead": [1, "x"]}', '{"event": "end", "dead": [true]}',
+                '{"event": "timeout", "sensor": "3"}']:
+        with pytest.raises(convert.MessageError) as exc:
+            convert.decode_event(String(data=bad))
+        assert '\n' not in str(exc.value)

@@ -149,6 +149,7 @@ while time.monotonic() < end:
         pubs[key].publish(cloud)
     pubs['events'].publish(String(data='{not json'))
     pubs['events'].publish(String(data='[1, 2]'))
+    pubs['events'].publish(String(data='{"event": "end", "dead": 5}'))
     h = UInt32MultiArray(); h.data = [1, 2, 3]
     pubs['hist'].publish(h)
     m = Marker(); m.type = Marker.SPHERE; pubs['obstacles'].publish(m)

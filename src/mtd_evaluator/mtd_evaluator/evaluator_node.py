@@ -59,7 +59,7 @@ class Evaluator(Node):
         self.shares = bool(REGISTRY[run_info['algorithm']].shares) if run_info['algorithm'] in REGISTRY else True
         self.last_heard = {}
         self.end = None
-        self.end_heard_at = None
+        self.over_since = None       # when the run was over: its last step evaluated or the end event heard
         self.started = time.monotonic()
         self.finished = Future()
         # A watchdog in wall time: on sim time it would wait for /clock, which waits for this node.
@@ -135,20 +135,16 @@ class Evaluator(Node):
             self.recorder.write(topics.HISTOGRAM, msg, step * topics.STEP_NS)
         if step >= self.warmup:
             self.counts[step] = counts
-        if step == self.warmup + self.steps - 1 and self.end_heard_at is None:
-            self.end_heard_at = time.monotonic()
+        if step == self.warmup + self.steps - 1 and self.over_since is None:
+            self.over_since = time.monotonic()
             self.finish_when_drained()
 
     def on_event(self, msg):
-        event = json.loads(msg.data)
-        if not isinstance(event, dict):
-            raise ValueError('event is not a JSON object')
-        if event.get('event') == 'end' and not isinstance(event.get('dead', []), list):
-            raise ValueError("the end event's 'dead' is not a list")
+        event = convert.decode_event(msg)
         self.events.append(event)
-        if event.get('event') == 'end' and not self.finished.done():
+        if event['event'] == 'end' and not self.finished.done():
             self.end = event
-            self.end_heard_at = self.end_heard_at or time.monotonic()
+            self.over_since = self.over_since or time.monotonic()
             self.finish_when_drained()
 
     def finish_when_drained(self):
@@ -160,20 +156,20 @@ class Evaluator(Node):
         evaluated. The end event can also overtake the agents' last messages
         on their own topics; metering and recording them all is the point.
         """
-        if self.end_heard_at is None or self.finished.done():
+        if self.over_since is None or self.finished.done():
             return
         last = self.warmup + self.steps - 1
         live = set(range(self.n)) - self.dead()
         kinds = ('cmd', 'peer') if self.shares else ('cmd',)
         drained = all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
-        if (drained and self.end is not None) or time.monotonic() - self.end_heard_at > self.drain_timeout:
+        if (drained and self.end is not None) or time.monotonic() - self.over_since > self.drain_timeout:
             self.finish()
 
     def dead(self):
         """The sensors the world declared dead, from its timeout events and its end event."""
-        dead = {e['sensor'] for e in self.events if e.get('event') == 'timeout' and isinstance(e.get('sensor'), int)}
+        dead = {e['sensor'] for e in self.events if e['event'] == 'timeout' and 'sensor' in e}
         if self.end is not None:
-            dead.update(s for s in self.end.get('dead', []) if isinstance(s, int))
+            dead.update(self.end.get('dead', []))
         return dead
 
     def finish(self):

@@ -91,12 +91,10 @@ class InProcessRecording:
         self.recorder.write(topics.OBSTACLES, convert.obstacles_marker(scenario.obstacles, self.first),
                             self.first * topics.STEP_NS)
         self._event(self.first, {'event': 'start', 'steps': self.total, 'sensors': scenario.n_sensors,
-                        'live': list(range(scenario.n_sensors))})
+                        'live': list(range(scenario.n_sensors)), 'evaluator': True})
 
     def _event(self, step, event):
-        import json
-        from std_msgs.msg import String
-        self.recorder.write(topics.EVENTS, String(data=json.dumps(event)), step * topics.STEP_NS)
+        self.recorder.write(topics.EVENTS, self.convert.event_msg(**event), step * topics.STEP_NS)
 
     def on_step(self, snap, commands, messages):
         from rosgraph_msgs.msg import Clock

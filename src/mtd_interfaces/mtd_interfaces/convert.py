@@ -7,10 +7,12 @@ line, so a node can drop a malformed or hostile message and say why,
 instead of crashing or acting on garbage.
 """
 
+import json
+
 import numpy as np
 from geometry_msgs.msg import Point, Pose, PoseArray
 from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import ColorRGBA, MultiArrayDimension, UInt32MultiArray
+from std_msgs.msg import ColorRGBA, MultiArrayDimension, String, UInt32MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from mtd_core import geometry
@@ -190,6 +192,31 @@ def decode_histogram(msg):
         raise MessageError('histogram layout is not [step, counts k = 0..S]')
     data = np.asarray(msg.data, dtype=np.int64)
     return int(data[0]), data[1:]
+
+
+def event_msg(event, **fields):
+    """A run event ('start', 'timeout', 'end') as the JSON object /mtd/events carries."""
+    return String(data=json.dumps({'event': event, **fields}))
+
+
+def _is_int(value):
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def decode_event(msg):
+    """The run event of a String, as a dict, checked as far as its readers rely on it."""
+    try:
+        event = json.loads(msg.data)
+    except ValueError:
+        raise MessageError('event is not JSON') from None
+    if not isinstance(event, dict) or not isinstance(event.get('event'), str):
+        raise MessageError('event is not a JSON object with an "event" name')
+    dead = event.get('dead', [])
+    if not isinstance(dead, list) or not all(_is_int(s) for s in dead):
+        raise MessageError("event's 'dead' is not a list of sensor ids")
+    if 'sensor' in event and not _is_int(event['sensor']):
+        raise MessageError("event's 'sensor' is not a sensor id")
+    return event
 
 
 def obstacles_marker(segments, step=0):

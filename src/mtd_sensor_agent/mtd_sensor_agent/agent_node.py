@@ -9,7 +9,6 @@ the world lists as live, so every run is deterministic.
 """
 
 import dataclasses
-import json
 import sys
 import time
 from functools import partial
@@ -108,10 +107,11 @@ class SensorAgent(Node):
 
     def on_event(self, msg):
         try:
-            event = json.loads(msg.data).get('event')
-        except (ValueError, AttributeError):
+            event = convert.decode_event(msg)
+        except convert.MessageError as exc:
+            self.get_logger().warning(f'dropped a run event: {exc}', throttle_duration_sec=5.0)
             return
-        if event == 'end' and not self.finished.done():
+        if event['event'] == 'end' and not self.finished.done():
             self.finished.set_result(True)
 
     def on_timer(self):

@@ -7,7 +7,6 @@ advance. An agent silent for `agent_timeout`
 seconds is reported on /mtd/events and is stationary from then on.
 """
 
-import json
 import sys
 import time
 from functools import partial
@@ -200,7 +199,7 @@ class WorldNode(Node):
         self.events_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
 
     def report(self, event, **fields):
-        self.events_pub.publish(String(data=json.dumps({'event': event, **fields})))
+        self.events_pub.publish(convert.event_msg(event, **fields))
 
 
 def main(args=None):
