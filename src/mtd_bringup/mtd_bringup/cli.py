@@ -42,6 +42,15 @@ def _whole_number(text, low, kind):
     return value
 
 
+def _key_file(text):
+    from mtd_interfaces.auth import RunKeyError, read_key_file
+    try:
+        read_key_file(text)
+    except RunKeyError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _positive_int(text):
     return _whole_number(text, 1, 'positive')
 
@@ -132,6 +141,9 @@ def build_parser():
     p.add_argument('--bag', default=None, help='MCAP bag to record (default: a timestamped file under runs/)')
     p.add_argument('--no-bag', action='store_true', help='record no bag')
     p.add_argument('--agent-timeout', type=float, default=5.0, help='seconds the world waits for an agent')
+    p.add_argument('--run-key-file', type=_key_file, default=None, metavar='FILE',
+                   help='the run key (any file of 16 or more random bytes, e.g. head -c 32 /dev/urandom > run.key); '
+                        'default: a fresh key for each run')
     p.set_defaults(func=launch.main)
 
     p = sub.add_parser('ceiling', help='the fraction of targets the best static placement of the sensors sees')

@@ -5,6 +5,12 @@ observation), counts for each target how many sensors see it, publishes
 that histogram (which also tells the world the step is evaluated), meters
 the serialized bytes agents send, and records every topic to one MCAP bag.
 At the end of the run it writes a JSON summary for the launcher.
+
+It takes only messages sealed under the run key by the sender their topic
+allows (`auth`), each step of each sender once: a stranger's message, a
+replay, or a second copy is dropped and counted per topic and claimed
+writer, never recorded or metered. It also watches the graph for writers
+on the lockstep topics beyond the run's own, and names their nodes.
 """
 
 import json
@@ -13,14 +19,14 @@ from functools import partial
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from std_msgs.msg import String, UInt32MultiArray
 
 from mtd_core import metrics
 from mtd_core.algorithms import REGISTRY
 from mtd_core.scenario import load_scenario
-from mtd_interfaces import convert, topics
+from mtd_interfaces import auth, convert, topics
 from mtd_interfaces.node_main import run_node
 
 from .bandwidth import BandwidthMeter
@@ -37,6 +43,7 @@ class Evaluator(Node):
         bag_path = self.declare_parameter('bag_path', '').value
         self.startup_timeout = self.declare_parameter('startup_timeout', 100.0).value
         self.drain_timeout = self.declare_parameter('drain_timeout', 2.0).value
+        self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         run_info = {'case': self.declare_parameter('case', 'known').value,
                     'algorithm': self.declare_parameter('algorithm', '').value,
                     'seed': self.declare_parameter('seed', 1).value,
@@ -53,9 +60,12 @@ class Evaluator(Node):
         self.counts = {}
         self.counter = metrics.StepCounter(self.n)
         self.events = []
-        self.dropped = 0
+        self.dropped = auth.DropCounter(self.get_logger())
+        self.heard = {}              # (topic, sender) -> the last step taken from it
+        self.intruders = {}          # topic -> node names of its writers, when there are more than the run's
         self.shares = bool(REGISTRY[run_info['algorithm']].shares) if run_info['algorithm'] in REGISTRY else True
         self.last_heard = {}
+        self.expected_writers = self.run_writers()
         self.end = None
         self.over_since = None       # when the run was over: its last step evaluated or the end event heard
         self.started = time.monotonic()
@@ -73,7 +83,27 @@ class Evaluator(Node):
     def on_timer(self):
         if self.histogram_pub is None:
             self.join_when_ready()
+        self.watch_graph()
         self.finish_when_drained()
+
+    def run_writers(self):
+        """How many writers each sealed topic has in a whole run: the world, the agents, this node."""
+        writers = {topic: 1 for topic in (topics.TARGETS, topics.EVENTS, topics.OBSTACLES, topics.HISTOGRAM)}
+        for i in range(self.n):
+            writers[topics.observation_topic(i)] = writers[topics.command_topic(i)] = 1
+        writers[topics.PEERS] = self.n if self.shares else 0
+        return writers
+
+    def watch_graph(self):
+        """Name every node writing a lockstep topic that has more writers than the run has."""
+        for topic, expected in self.expected_writers.items():
+            writers = self.get_publishers_info_by_topic(topic)
+            if len(writers) > expected:
+                names = sorted(f'{w.node_namespace.rstrip("/")}/{w.node_name}' for w in writers)
+                if self.intruders.get(topic) != names:
+                    self.get_logger().error(f'{topic} has {len(writers)} writers, the run has {expected}: '
+                                            f'{", ".join(names)}')
+                self.intruders[topic] = names
 
     def join_when_ready(self):
         """Offer the histogram (which the world waits for) only once every agent's publishers are matched.
@@ -91,43 +121,94 @@ class Evaluator(Node):
             self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP,
                                                        event_callbacks=topics.QUIET_PUB)
 
-    def on_raw(self, topic, sender, data):
-        """Every message of the graph, raw; `sender` is the sensor a command topic belongs to."""
-        if self.recorder is not None:
-            self.recorder.write_raw(topic, data)
+    def on_raw(self, topic, sensor, data):
+        """Every message of the graph, raw; `sensor` is the sensor a command topic belongs to.
+
+        The views (/clock, poses, markers) carry no seal (viewers read their
+        frame_id) and are recorded as they come; nothing counted reads them.
+        """
+        if topic not in self.expected_writers:
+            if self.recorder is not None:
+                self.recorder.write_view(topic, data)
+            return
+        claimed = '?'
         try:
-            if topic == topics.TARGETS:
-                self.evaluate(self.counter.add_truth(*convert.decode_targets(data)))
-            elif topic.endswith('/observation'):
-                step, sensor, _, targets, _ = convert.decode_observation(data)
-                self.meter.add(topics.WORLD_TO_AGENT, topic, sensor, len(data))
+            if topic == topics.EVENTS:
+                text = self.key.open_event(deserialize_message(data, String).data)
+                self.on_event(String(data=text))
+                self.record(topic, serialize_message(String(data=text)))
+                return
+            expected = auth.WORLD if sensor is None else auth.sensor_name(sensor)
+            claimed, inner = self.key.open(data, topic, sender=None if topic == topics.PEERS else expected)
+            self.take(topic, claimed, inner)
+        except auth.SealError as exc:
+            self.dropped.add(topic, exc.sender, exc.kind, str(exc))
+        except (convert.MessageError, ValueError, TypeError) as exc:
+            self.dropped.add(topic, claimed, auth.MALFORMED, str(exc))
+
+    def once(self, topic, sender, step):
+        """True the first time a sender's message of a step (or a later one) comes; a replay or copy is counted."""
+        if step <= self.heard.get((topic, sender), -1):
+            self.dropped.add(topic, sender, auth.STALE, f'step {step} again')
+            return False
+        self.heard[(topic, sender)] = step
+        return True
+
+    def take(self, topic, sender, data):
+        """A verified message, as sealed: meter it, record it, count it.
+
+        The meter charges the message without its seal, as the in-process
+        engine charges its rows: the seal adds the same few dozen bytes to
+        every message of every algorithm (docs/security.md).
+        """
+        wire_size = len(data)
+        if topic == topics.TARGETS:
+            step, targets = convert.decode_targets(data)
+            if self.once(topic, sender, step):
+                self.record(topic, data, step)
+                self.evaluate(self.counter.add_truth(step, targets))
+        elif topic.endswith('/observation'):
+            step, sensor, _, targets, _ = convert.decode_observation(data)
+            if topic != topics.observation_topic(sensor):
+                raise convert.MessageError(f'an observation of sensor {sensor}')
+            if self.once(topic, sender, step):
+                self.meter.add(topics.WORLD_TO_AGENT, topic, sensor, wire_size)
+                self.record(topic, data, step)
                 self.evaluate(self.counter.add_observation(step, sensor, targets[:, 0]))
-            elif topic.endswith('/cmd'):
-                step, _ = convert.decode_command(data)
-                self.meter.add(topics.AGENT_TO_WORLD, topic, sender, len(data))
-                self.last_heard[('cmd', sender)] = step
+        elif topic.endswith('/cmd'):
+            step, _ = convert.decode_command(data)
+            if self.once(topic, sender, step):
+                sensor = int(sender.removeprefix('sensor_'))
+                self.meter.add(topics.AGENT_TO_WORLD, topic, sensor, wire_size)
+                self.record(topic, data, step)
+                self.last_heard[('cmd', sensor)] = step
                 self.finish_when_drained()
-            elif topic == topics.PEERS:
-                message = convert.decode_peer(data)
-                self.meter.add(topics.AGENT_TO_AGENT, topic, message.sensor_id, len(data))
+        elif topic == topics.PEERS:
+            message = convert.decode_peer(data)
+            if sender != auth.sensor_name(message.sensor_id) or not 0 <= message.sensor_id < self.n:
+                raise auth.SealError(auth.WRONG_SENDER, f'sealed by {sender}, speaks for {message.sensor_id}', sender)
+            if self.once(topic, sender, message.step):
+                self.meter.add(topics.AGENT_TO_AGENT, topic, message.sensor_id, wire_size)
+                self.record(topic, data, message.step)
                 self.last_heard[('peer', message.sensor_id)] = message.step
                 self.finish_when_drained()
-            elif topic == topics.EVENTS:
-                self.on_event(deserialize_message(data, String))
-        except (convert.MessageError, ValueError, TypeError) as exc:
-            self.dropped += 1
-            self.get_logger().warning(f'dropped a message on {topic}: {exc}', throttle_duration_sec=5.0)
+        elif topic == topics.OBSTACLES:
+            if self.once(topic, sender, 0):
+                self.record(topic, data, self.warmup)
+
+    def record(self, topic, data, step=None):
+        if self.recorder is not None:
+            self.recorder.write_step(topic, data, step)
 
     def evaluate(self, counted):
         """Publish, record and keep the histogram of a step the counter completed (None: not yet)."""
         if counted is None:
             return
         step, counts = counted.step, counted.counts
-        msg = convert.histogram_msg(step, counts)
+        data = serialize_message(convert.histogram_msg(step, counts))
         if self.histogram_pub is not None:
-            self.histogram_pub.publish(msg)
-        if self.recorder is not None:
-            self.recorder.write(topics.HISTOGRAM, msg, step * topics.STEP_NS)
+            self.histogram_pub.publish(self.key.seal(data, topics.HISTOGRAM, auth.EVALUATOR, at=auth.FIRST_LABEL_AT))
+        self.record(topics.HISTOGRAM, data, step)
         if step >= self.warmup:
             self.counts[step] = counts
         if step == self.warmup + self.steps - 1 and self.over_since is None:
@@ -160,6 +241,12 @@ class Evaluator(Node):
         if (drained and self.end is not None) or time.monotonic() - self.over_since > self.drain_timeout:
             self.finish()
 
+    def dropped_rows(self):
+        """What this node dropped, and what the world did on the topic only it reads (the histogram)."""
+        world = [dict(row, node='world') for row in (self.end or {}).get('dropped', [])
+                 if isinstance(row, dict) and row.get('topic') == topics.HISTOGRAM]
+        return [dict(row, node='evaluator') for row in self.dropped.rows()] + world
+
     def dead(self):
         """The sensors the world declared dead, from its timeout events and its end event."""
         dead = {e['sensor'] for e in self.events if e['event'] == 'timeout' and 'sensor' in e}
@@ -174,13 +261,17 @@ class Evaluator(Node):
             'complete': len(measured) == self.steps,
             'events': self.events,
             'dead': sorted(self.dead()),
-            'dropped_messages': self.dropped,
+            'dropped': self.dropped_rows(),
+            'intruders': [{'topic': t, 'writers': w, 'expected': self.expected_writers[t]}
+                          for t, w in sorted(self.intruders.items())],
             'bandwidth': self.meter.rows(self.steps, self.steps * topics.STEP_NS / 1e9,
                                          time.monotonic() - self.started),
         }
         if self.recorder is not None:
             self.recorder.add_metadata('mtd_summary', {'complete': summary['complete'], 'dead': summary['dead'],
                                                        'steps': len(measured)})
+            self.recorder.add_metadata('mtd_trouble', {'dropped': json.dumps(summary['dropped']),
+                                                       'intruders': json.dumps(summary['intruders'])})
         if self.summary_path:
             with open(self.summary_path, 'w', encoding='utf-8') as f:
                 json.dump(summary, f)

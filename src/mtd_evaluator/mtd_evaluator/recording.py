@@ -1,8 +1,10 @@
 """One run, one MCAP bag: every topic of the graph, sim-time stamps, bounded loss.
 
-Used by the evaluator node (raw CDR straight off the subscriptions) and by
-`mtd sim --bag` (messages built by the same converters), so both write the
-same file. Chunks are closed every `flush_steps` steps, so a recorder
+Used by the evaluator node (raw CDR straight off the subscriptions, with
+their seals opened) and by `mtd sim --bag` (messages built by the same
+converters), so both write the same file. The evaluator logs by its own
+view of sim time, the step of the ground truth it is recording, never by a
+stamp a sender wrote. Chunks are closed every `flush_steps` steps, so a recorder
 killed with SIGKILL loses the open chunk (0.5 s of sim time by default) and
 what was still on its way to it: about 1 s in all.
 """
@@ -11,13 +13,6 @@ from rclpy.serialization import serialize_message
 
 from mtd_interfaces import cdr, convert, topics
 from mtd_interfaces.bag import BagWriter
-
-
-def stamp_ns(topic, data):
-    """Sim time (ns) a serialized message belongs to, read from its CDR header, or None."""
-    if topic in (topics.HISTOGRAM, topics.EVENTS):
-        return None
-    return cdr.read_stamp_ns(data, cdr.FIRST_MARKER_STAMP_AT if topic == topics.MARKERS else cdr.STAMP_AT)
 
 
 class RunRecorder:
@@ -30,19 +25,34 @@ class RunRecorder:
         for topic, msg_type, profile in topics.graph(scenario.n_sensors):
             self.writer.add_topic(topic, msg_type, profile)
             self.types[topic] = msg_type
-        self.last_ns = int(run_info.get('warmup', 0)) * topics.STEP_NS
-        self.last_flushed_step = int(run_info.get('warmup', 0))
+        self.step = int(run_info.get('warmup', 0))
+        self.last_flushed_step = self.step
+
+    def write_step(self, topic, data, step=None):
+        """A message of the run, logged at its step, never later than the ground truth being recorded.
+
+        The ground truth's step moves the recorder's clock; anything else
+        (a message with no step, or a view whose stamp nobody vouches for)
+        is logged at that clock.
+        """
+        if topic == topics.TARGETS and step is not None:
+            self.step = max(self.step, step)
+        at = self.step if step is None else min(step, self.step)
+        self.write_raw(topic, data, at * topics.STEP_NS)
+
+    def write_view(self, topic, data):
+        """A view (/clock, poses, markers): unsealed, so its stamp only places it within a step of the truth."""
+        ns = cdr.read_stamp_ns(data, cdr.FIRST_MARKER_STAMP_AT if topic == topics.MARKERS else cdr.STAMP_AT)
+        step = self.step if ns is None or ns % topics.STEP_NS else ns // topics.STEP_NS
+        self.write_raw(topic, data, min(max(step, self.step), self.step + 1) * topics.STEP_NS)
 
     def write_raw(self, topic, data, log_time_ns=None):
         if topic not in self.types:
             return
         if log_time_ns is None:
-            log_time_ns = stamp_ns(topic, data)
-        if log_time_ns is None:
-            log_time_ns = self.last_ns
-        self.last_ns = max(self.last_ns, log_time_ns)
+            log_time_ns = self.step * topics.STEP_NS
         self.writer.write_serialized(topic, bytes(data), log_time_ns)
-        step = self.last_ns // topics.STEP_NS
+        step = max(self.step, log_time_ns // topics.STEP_NS)
         if step - self.last_flushed_step >= self.flush_steps:
             self.writer.flush()
             self.last_flushed_step = step

@@ -2,7 +2,9 @@
 
 Jazzy's rclpy (7.1) has no `with rclpy.init():` form yet (init returns
 None), so this is the try / finally of ros2/demos' demo_nodes_py on Jazzy,
-written once. A bad scenario or parameter is one line on stderr and exit 2.
+written once. A bad scenario, parameter or run key file is one line on
+stderr and exit 2; a node whose run went on without it (its `finished`
+future holds a message) says so and exits 1.
 """
 
 import sys
@@ -11,6 +13,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from mtd_core.scenario import ScenarioError
+
+from .auth import RunKeyError
 
 
 def run_node(node_class, name, args=None, wrap_up=None):
@@ -22,7 +26,10 @@ def run_node(node_class, name, args=None, wrap_up=None):
         rclpy.spin_until_future_complete(node, node.finished)
         if wrap_up is not None:
             wrap_up(node)
-    except ScenarioError as exc:
+        if isinstance(node.finished.result(), str):
+            print(f'{name}: {node.finished.result()}', file=sys.stderr)
+            sys.exit(1)
+    except (ScenarioError, RunKeyError) as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
         sys.exit(2)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -6,6 +6,11 @@ peers (positions for Parker, plans for Krishna, target packets for
 Sukhatme-Jung) publishes its message on /mtd/peers before its command, and
 decides at step t only once it holds the step t - 1 messages of every peer
 the world lists as live, so every run is deterministic.
+
+Everything it reads must carry the run key's seal from the sender its topic
+allows (`auth`), and belong to a step it has not decided yet: a stranger's
+message, or a replay of an old one, is dropped and never replaces the step
+the agent is deciding.
 """
 
 import dataclasses
@@ -15,6 +20,7 @@ from functools import partial
 from geometry_msgs.msg import TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
@@ -24,7 +30,7 @@ from mtd_core.algorithms import REGISTRY, WorldInfo, algorithm_params, make_algo
 from mtd_core.algorithms.base import Observation
 from mtd_core.engine import agent_rng
 from mtd_core.scenario import ScenarioError, load_scenario
-from mtd_interfaces import convert, topics
+from mtd_interfaces import auth, convert, topics
 from mtd_interfaces.node_main import run_node
 
 
@@ -38,6 +44,7 @@ class SensorAgent(Node):
         self.seed = self.declare_parameter('seed', 1).value
         self.run = self.declare_parameter('run', 0).value
         self.peer_timeout = self.declare_parameter('peer_timeout', 5.0).value
+        self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         if self.algorithm_name not in REGISTRY:
             raise ScenarioError(f'parameter algorithm: unknown {self.algorithm_name!r} '
                                 f'(known: {", ".join(sorted(REGISTRY))})')
@@ -49,21 +56,27 @@ class SensorAgent(Node):
         self.algorithm = None
         self.pending = None
         self.pending_since = None
+        self.decided = -1
         self.inbox = {}
+        self.name = auth.sensor_name(self.sensor_id)
+        self.dropped = auth.DropCounter(self.get_logger())
         self.finished = Future()
-        self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED_IN)
+        self.obstacles_sub = self.create_subscription(Marker, topics.OBSTACLES, self.on_obstacles, topics.LATCHED_IN,
+                                                      raw=True)
         self.events_sub = self.create_subscription(String, topics.EVENTS, self.on_event, topics.LOCKSTEP_IN,
                                                    event_callbacks=topics.QUIET_SUB)
         # A watchdog in wall time: sim time stands still while the world waits for this agent.
         self.timer = self.create_timer(0.05, self.on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_obstacles(self, msg):
+    def on_obstacles(self, data):
         if self.algorithm is not None:
             return
         try:
-            obstacles = convert.decode_obstacles(msg)
-        except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped an obstacle map: {exc}', throttle_duration_sec=5.0)
+            obstacles = convert.decode_obstacles(deserialize_message(self.open(data, topics.OBSTACLES)[1], Marker))
+        except auth.SealError:
+            return
+        except (convert.MessageError, ValueError, TypeError) as exc:
+            self.dropped.add(topics.OBSTACLES, auth.WORLD, auth.MALFORMED, str(exc))
             return
         info = dataclasses.replace(WorldInfo.from_scenario(self.scenario), obstacles=obstacles)
         self.algorithm = make_algorithm(self.algorithm_name, self.sensor_id, info,
@@ -79,36 +92,65 @@ class SensorAgent(Node):
         self.observation_sub = lockstep_sub(PointCloud2, topics.observation_topic(self.sensor_id), self.on_observation)
         self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
 
-    def on_observation(self, msg):
+    def open(self, data, topic, sender=auth.WORLD):
+        """(sender, the bytes as sealed) by `sender` (None: any, for the caller to check); SealError is counted."""
         try:
-            step, sensor_id, position, targets, live = convert.decode_observation(msg)
+            return self.key.open(data, topic, sender=sender)
+        except auth.SealError as exc:
+            self.dropped.add(topic, exc.sender, exc.kind, str(exc))
+            raise
+
+    def on_observation(self, data):
+        topic = topics.observation_topic(self.sensor_id)
+        try:
+            step, sensor_id, position, targets, live = convert.decode_observation(self.open(data, topic)[1])
+        except auth.SealError:
+            return
         except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped an observation: {exc}', throttle_duration_sec=5.0)
+            self.dropped.add(topic, auth.WORLD, auth.MALFORMED, str(exc))
             return
         if sensor_id != self.sensor_id:
-            self.get_logger().warning(f'dropped an observation addressed to sensor {sensor_id}', throttle_duration_sec=5.0)
+            self.dropped.add(topic, auth.WORLD, auth.MALFORMED, f'an observation addressed to sensor {sensor_id}')
+            return
+        if step <= self.decided or (self.pending is not None and step <= self.pending[0]):
+            self.dropped.add(topic, auth.WORLD, auth.STALE, f'an observation of step {step}, already decided or deciding')
             return
         self.pending = (step, position, targets, live)
         self.pending_since = time.monotonic()
         self.try_decide()
 
-    def on_peer(self, msg):
+    def on_peer(self, data):
         try:
-            message = convert.decode_peer(msg)
-        except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a peer message: {exc}', throttle_duration_sec=5.0)
+            sender, inner = self.open(data, topics.PEERS, sender=None)
+            message = convert.decode_peer(inner)
+        except auth.SealError:
             return
-        if message.sensor_id == self.sensor_id or not 0 <= message.sensor_id < self.scenario.n_sensors:
+        except convert.MessageError as exc:
+            self.dropped.add(topics.PEERS, '?', auth.MALFORMED, str(exc))
+            return
+        if sender != auth.sensor_name(message.sensor_id) or not 0 <= message.sensor_id < self.scenario.n_sensors:
+            self.dropped.add(topics.PEERS, sender, auth.WRONG_SENDER, f'sealed by {sender}, speaks for {message.sensor_id}')
+            return
+        if message.sensor_id == self.sensor_id:
+            return
+        if message.step < self.decided or message.sensor_id in self.inbox.get(message.step, {}):
+            self.dropped.add(topics.PEERS, sender, auth.STALE, f'a peer message of step {message.step}')
             return
         self.inbox.setdefault(message.step, {})[message.sensor_id] = message
         self.try_decide()
 
     def on_event(self, msg):
         try:
-            event = convert.decode_event(msg)
-        except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a run event: {exc}', throttle_duration_sec=5.0)
+            event = convert.decode_event(String(data=self.key.open_event(msg.data)))
+        except auth.SealError as exc:
+            self.dropped.add(topics.EVENTS, exc.sender, exc.kind, str(exc))
             return
+        except convert.MessageError as exc:
+            self.dropped.add(topics.EVENTS, auth.WORLD, auth.MALFORMED, str(exc))
+            return
+        if event['event'] == 'timeout' and event.get('sensor') == self.sensor_id and not self.finished.done():
+            self.finished.set_result(f'the world declared sensor {self.sensor_id} dead at step {event.get("step")} '
+                                     f'({event.get("reason", "no reason given")}): stopping')
         if event['event'] == 'end' and not self.finished.done():
             self.finished.set_result(True)
 
@@ -129,13 +171,15 @@ class SensorAgent(Node):
         if not force and not all(j in received for j in needed):
             return
         self.pending = None
+        self.decided = step
         obs = Observation(step=step, sensor_id=self.sensor_id, position=position, targets=targets,
                           peers=tuple(received[j] for j in needed if j in received))
         displacement = self.algorithm.decide(obs)
         message = self.algorithm.message(obs)
         if message is not None:
-            self.peer_pub.publish(convert.peer_cloud(message))
-        self.command_pub.publish(convert.command_msg(step, self.sensor_id, displacement))
+            self.peer_pub.publish(self.key.seal(convert.peer_cloud(message), topics.PEERS, self.name))
+        self.command_pub.publish(self.key.seal(convert.command_msg(step, self.sensor_id, displacement),
+                                               topics.command_topic(self.sensor_id), self.name))
         for old in [s for s in self.inbox if s < step]:
             del self.inbox[old]
 

@@ -5,6 +5,11 @@ the views; wait until every live agent has sent its command for t and the
 evaluator has evaluated step t - 1 (it works in parallel with the agents);
 advance. An agent silent for `agent_timeout`
 seconds is reported on /mtd/events and is stationary from then on.
+
+Every lockstep message is sealed under the run key (`auth`); a command or
+histogram whose seal does not verify, from a sender the topic does not
+allow, or for a step other than the one being decided, is dropped and
+counted, and the counts travel in the end event.
 """
 
 import time
@@ -14,6 +19,7 @@ import numpy as np
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
@@ -23,7 +29,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from mtd_core.engine import warm_up, world_rng
 from mtd_core.scenario import CASES, ScenarioError, load_scenario
 from mtd_core.world import World
-from mtd_interfaces import convert, topics
+from mtd_interfaces import auth, convert, topics
 from mtd_interfaces.node_main import run_node
 
 
@@ -42,6 +48,7 @@ class WorldNode(Node):
         self.marker_period = self.declare_parameter('marker_period', 10).value
         self.wait_for_evaluator = self.declare_parameter('wait_for_evaluator', True).value
         self.end_ack_timeout = self.declare_parameter('end_ack_timeout', 3.0).value
+        self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         if case not in CASES:
             raise ScenarioError(f'parameter case: must be one of {", ".join(CASES)}, got {case!r}')
         self.scenario = load_scenario(scenario_name)
@@ -63,11 +70,14 @@ class WorldNode(Node):
         self.observation_pubs = [lockstep_pub(PointCloud2, topics.observation_topic(i)) for i in range(n)]
         self.command_subs = [lockstep_sub(TwistStamped, topics.command_topic(i), partial(self.on_command, i), raw=True)
                              for i in range(n)]
-        self.histogram_sub = lockstep_sub(UInt32MultiArray, topics.HISTOGRAM, self.on_histogram)
-        self.obstacles_pub.publish(convert.obstacles_marker(self.scenario.obstacles, warmup))
+        self.histogram_sub = lockstep_sub(UInt32MultiArray, topics.HISTOGRAM, self.on_histogram, raw=True)
+        obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
+        self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
         self.step_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
                           topics.SENSOR_POSES: self.poses_pub, topics.MARKERS: self.markers_pub,
                           **{topics.observation_topic(i): pub for i, pub in enumerate(self.observation_pubs)}}
+        self.sealed = {topics.TARGETS, *(topics.observation_topic(i) for i in range(n))}
+        self.dropped = auth.DropCounter(self.get_logger())
 
         self.live = set(range(n))
         self.answered_last = ()
@@ -120,30 +130,40 @@ class WorldNode(Node):
         self.commands = {}
         snap = self.world.observe()
         for topic, msg in convert.step_messages(snap, self.answered_last, self.scenario, self.marker_period):
-            self.step_pubs[topic].publish(msg)
+            self.step_pubs[topic].publish(self.key.seal(msg, topic, auth.WORLD) if topic in self.sealed else msg)
         self.step_started = time.monotonic()
 
-    def on_command(self, sensor_id, msg):
+    def on_command(self, sensor_id, data):
+        topic, sender = topics.command_topic(sensor_id), auth.sensor_name(sensor_id)
         try:
-            step, displacement = convert.decode_command(msg)
-        except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a command on {topics.command_topic(sensor_id)}: {exc}',
-                                      throttle_duration_sec=5.0)
+            step, displacement = convert.decode_command(self.key.open(data, topic, sender=sender)[1])
+        except auth.SealError as exc:
+            self.dropped.add(topic, exc.sender, exc.kind, str(exc))
             return
-        if step != self.world.step_index or sensor_id not in self.live:
+        except convert.MessageError as exc:
+            self.dropped.add(topic, sender, auth.MALFORMED, str(exc))
+            return
+        if step != self.world.step_index or sensor_id not in self.live or sensor_id in self.commands:
+            self.dropped.add(topic, sender, auth.STALE, f'a command for step {step} while deciding {self.world.step_index}')
             return
         self.commands[sensor_id] = displacement
         self.try_advance()
 
-    def on_histogram(self, msg):
+    def on_histogram(self, data):
         try:
-            step, _ = convert.decode_histogram(msg)
-        except convert.MessageError as exc:
-            self.get_logger().warning(f'dropped a histogram: {exc}', throttle_duration_sec=5.0)
+            inner = self.key.open(data, topics.HISTOGRAM, at=auth.FIRST_LABEL_AT, sender=auth.EVALUATOR)[1]
+            step, _ = convert.decode_histogram(deserialize_message(inner, UInt32MultiArray))
+        except auth.SealError as exc:
+            self.dropped.add(topics.HISTOGRAM, exc.sender, exc.kind, str(exc))
             return
-        if step > self.evaluated:
-            self.evaluated = step
-            self.try_advance()
+        except (convert.MessageError, ValueError, TypeError) as exc:
+            self.dropped.add(topics.HISTOGRAM, auth.EVALUATOR, auth.MALFORMED, str(exc))
+            return
+        if step <= self.evaluated or step > self.world.step_index:
+            self.dropped.add(topics.HISTOGRAM, auth.EVALUATOR, auth.STALE, f'a histogram of step {step}')
+            return
+        self.evaluated = step
+        self.try_advance()
 
     def evaluator_behind(self):
         """The evaluator may lag one step (it works while the agents do), never more; the last step it must finish."""
@@ -177,7 +197,7 @@ class WorldNode(Node):
         self.world.advance(displacement)
         if self.world.step_index >= self.total_steps:
             self.report('end', steps=self.total_steps, dead=sorted(set(range(n)) - self.live),
-                        wall_s=round(time.monotonic() - self.stepping_since, 6))
+                        wall_s=round(time.monotonic() - self.stepping_since, 6), dropped=self.dropped.rows())
             self.get_logger().info(f'run finished after {self.total_steps} steps')
             self.finished.set_result(True)
             return
@@ -191,7 +211,9 @@ class WorldNode(Node):
         self.events_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
 
     def report(self, event, **fields):
-        self.events_pub.publish(convert.event_msg(event, **fields))
+        msg = convert.event_msg(event, **fields)
+        msg.data = self.key.seal_event(msg.data)
+        self.events_pub.publish(msg)
 
 
 def main(args=None):
