@@ -18,6 +18,7 @@ from mtd_bringup.processes import isolated_env, resolve_executable
 from mtd_core.algorithms import REGISTRY
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario, resolve_path
+from mtd_interfaces import auth
 
 STEPS, WARMUP = 120, 30
 ALGORITHMS = [a for a in ('krishna', 'parker', 'sj', 'random') if a in REGISTRY]
@@ -179,15 +180,18 @@ def test_malformed_and_hostile_messages_on_every_topic_are_dropped(algorithm, tm
             p.kill()
             p.wait()
     assert summary['complete'] and summary['dead'] == []
-    assert summary['dropped_messages'] > 0
+    kinds = {row['kind'] for row in summary['dropped']}
+    assert 'bad seal' in kinds, summary['dropped']
     np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, 'unknown', algorithm, 4))
 
 
 def test_a_node_with_a_bad_scenario_exits_2_with_one_line(tmp_path, domain):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('area: -1\n')
+    key = auth.write_key_file(tmp_path / 'run.key')
     for package, exe in [('mtd_world', 'world'), ('mtd_sensor_agent', 'agent'), ('mtd_evaluator', 'evaluator')]:
-        proc = subprocess.run([str(resolve_executable(package, exe)), '--ros-args', '-p', f'scenario:={bad}'],
+        proc = subprocess.run([str(resolve_executable(package, exe)), '--ros-args', '-p', f'scenario:={bad}',
+                               '-p', f'run_key_file:={key}'],
                               env=isolated_env(domain), capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2, (exe, proc.stderr)
         lines = [line for line in proc.stderr.splitlines() if line.strip()]

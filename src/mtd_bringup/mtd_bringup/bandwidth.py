@@ -119,7 +119,7 @@ def distributed_run(scenario, case, algorithm, seed, run, steps, workdir, agent_
             'messages': int(sum(r['messages'] for r in rows)),
             'bytes_per_step': float(sum(r['bytes_per_step'] for r in rows)),
             'mean_targets': float(counts.sum(axis=1).mean()), 'counts': counts,
-            'dropped_messages': summary.get('dropped_messages', 0), 'rows': rows}
+            'dropped_messages': sum(row['count'] for row in summary['dropped']), 'rows': rows}
 
 
 def _inprocess_task(task):

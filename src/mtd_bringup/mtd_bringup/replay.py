@@ -31,6 +31,9 @@ from .report import open_run_bag
 _INFINITE = dict(zip(('sec', 'nsec'), INFINITE))
 _ACK_TIMEOUT = Duration(seconds=1)
 _FINAL_ACK_WAIT = 2.0
+#: The longest wait between two messages, in sim time: a bag whose log times
+#: jump (a hostile stamp, a hand-edited file) is replayed, not waited out.
+MAX_GAP_NS = 10 * topics.STEP_NS
 
 
 @dataclasses.dataclass
@@ -132,14 +135,20 @@ class Player:
         self.published = 0
 
     def play(self, rate, bar):
-        """Message i goes out (log_time_i - log_time_0) / rate after the start; rate None: no waiting."""
+        """Message i goes out its sim time after the first, divided by rate (None: no waiting).
+
+        The sim time between two messages counts at most MAX_GAP_NS, so
+        no log time, however absurd, makes the replay wait longer.
+        """
         messages = self.rec.messages
         start = time.monotonic()
-        first = messages[0].log_time_ns
+        elapsed_ns, previous = 0, messages[0].log_time_ns
         step = None
         for m in messages:
+            elapsed_ns += min(m.log_time_ns - previous, MAX_GAP_NS)
+            previous = m.log_time_ns
             if rate is not None:
-                delay = start + (m.log_time_ns - first) / 1e9 / rate - time.monotonic()
+                delay = start + elapsed_ns / 1e9 / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
             if m.log_time_ns // topics.STEP_NS != step:

@@ -17,9 +17,11 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 #: reader was matched is still delivered (transient local, a few steps deep).
 LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: What the lockstep readers keep: deep enough that a flood of junk from a
-#: stranger cannot push a real message out before it is taken.
-LOCKSTEP_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+#: What the lockstep readers keep: everything. A reader that keeps only the
+#: last N lets a stranger's flood push a real message out before it is taken
+#: (10,000 junk commands did, at N = 1000); keeping all, a full reader makes
+#: the writers resend later instead, and every real message still arrives.
+LOCKSTEP_IN = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: The latched map as read: one real map must survive junk on the same topic.
 LATCHED_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,

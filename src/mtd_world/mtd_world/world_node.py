@@ -180,7 +180,12 @@ class WorldNode(Node):
 
     def time_out(self):
         for i in sorted(self.live - set(self.commands)):
-            self.report('timeout', sensor=i, step=self.world.step_index, reason=f'no command within {self.agent_timeout} s')
+            reason = f'no command within {self.agent_timeout} s'
+            forged = sum(n for (topic, _, kind), n in self.dropped.counts.items()
+                         if topic == topics.command_topic(i) and kind in (auth.BAD_SEAL, auth.WRONG_SENDER))
+            if forged:
+                reason += f' that verifies under the run key ({forged} dropped for their seal: a node with another key?)'
+            self.report('timeout', sensor=i, step=self.world.step_index, reason=reason)
             self.get_logger().error(f'sensor {i} did not answer step {self.world.step_index}: stationary from now on')
             self.live.discard(i)
         if self.evaluator_behind():
