@@ -7,6 +7,7 @@ code 2, like every other bad input.
 import argparse
 import sys
 
+from mtd_core.checks import MAX_SEED, MAX_STEPS, MAX_WARMUP, short
 from mtd_core.scenario import CASES, ScenarioError
 
 from .errors import UsageError
@@ -17,10 +18,10 @@ def _add_run_args(p, runs_default=1):
     p.add_argument('--scenario', default='standard', help='bundled scenario name or a YAML path')
     p.add_argument('--case', choices=CASES, default='known')
     p.add_argument('--algorithm', choices=sorted(REGISTRY), default='random')
-    p.add_argument('--runs', type=_positive_int, default=runs_default)
-    p.add_argument('--steps', type=_positive_int, default=None, help="measured steps per run (default: the scenario's)")
-    p.add_argument('--warmup', type=_non_negative_int, default=None, help="warm-up steps (default: the scenario's)")
-    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--runs', type=_runs, default=runs_default)
+    p.add_argument('--steps', type=_steps, default=None, help="measured steps per run (default: the scenario's)")
+    p.add_argument('--warmup', type=_warmup, default=None, help="warm-up steps (default: the scenario's)")
+    p.add_argument('--seed', type=_seed, default=1, help=f'0 .. {MAX_SEED}')
     p.add_argument('--json', action='store_true', help='print the result as JSON')
 
 
@@ -28,17 +29,35 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors: `PROG: error: MESSAGE`, exit 2 (no usage block)."""
 
     def error(self, message):
-        print(f'{self.prog}: error: {message}', file=sys.stderr)
+        print(f'{self.prog}: error: {one_line(message)}', file=sys.stderr)
         sys.exit(2)
 
 
-def _whole_number(text, low, kind):
+def one_line(message, limit=300):
+    """`message` on one line of at most `limit` characters: argparse quotes what it was given, however long."""
+    text = ' '.join(str(message).split())
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
+#: Runs of one command and worker processes: far above the paper's 50 runs and any machine's cores,
+#: low enough that a typo cannot start a job that never ends or a fork bomb.
+MAX_RUNS = 10_000
+MAX_JOBS = 256
+#: Seconds a command may be told to wait (--agent-timeout, --delay): time.sleep refuses much more.
+MAX_WAIT = 3600.0
+
+
+def _whole_number(text, low, kind, high=None):
     try:
-        value = int(text)
+        value = int(text) if len(text) <= 30 else None
     except ValueError:
-        raise argparse.ArgumentTypeError(f'must be a {kind} whole number, got {text!r}') from None
+        value = None
+    if value is None:
+        raise argparse.ArgumentTypeError(f'must be a {kind} whole number, got {short(text)}')
     if value < low:
-        raise argparse.ArgumentTypeError(f'must be a {kind} whole number, got {text}')
+        raise argparse.ArgumentTypeError(f'must be a {kind} whole number, got {short(text)}')
+    if high is not None and value > high:
+        raise argparse.ArgumentTypeError(f'must be at most {high}, got {short(text)}')
     return value
 
 
@@ -50,13 +69,33 @@ def _non_negative_int(text):
     return _whole_number(text, 0, 'non-negative')
 
 
+def _seed(text):
+    return _whole_number(text, 0, 'non-negative', MAX_SEED)
+
+
+def _steps(text):
+    return _whole_number(text, 1, 'positive', MAX_STEPS)
+
+
+def _warmup(text):
+    return _whole_number(text, 0, 'non-negative', MAX_WARMUP)
+
+
+def _runs(text):
+    return _whole_number(text, 1, 'positive', MAX_RUNS)
+
+
+def _jobs(text):
+    return _whole_number(text, 1, 'positive', MAX_JOBS)
+
+
 def _rate(text):
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f'must be a number in (0, 1], got {text!r}') from None
+        raise argparse.ArgumentTypeError(f'must be a number in (0, 1], got {short(text)}') from None
     if not 0 < value <= 1:
-        raise argparse.ArgumentTypeError(f'must be in (0, 1] (targets per step per source), got {text}')
+        raise argparse.ArgumentTypeError(f'must be in (0, 1] (targets per step per source), got {short(text)}')
     return value
 
 
@@ -70,8 +109,8 @@ def _choice_of(allowed, what):
     return parse
 
 
-def _float_type(low, strict):
-    """A float argument of at least `low` (above it when `strict`), finite."""
+def _float_type(low, strict, high=None):
+    """A float argument of at least `low` (above it when `strict`), finite, and at most `high` if given."""
     def parse(text):
         try:
             value = float(text)
@@ -79,7 +118,9 @@ def _float_type(low, strict):
             value = float('nan')
         if not (value > low if strict else value >= low) or value == float('inf'):
             kind = 'positive' if strict else 'non-negative'
-            raise argparse.ArgumentTypeError(f'must be a {kind} number, got {text}')
+            raise argparse.ArgumentTypeError(f'must be a {kind} finite number, got {short(text)}')
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f'must be at most {high:g}, got {short(text)}')
         return value
     return parse
 
@@ -106,11 +147,11 @@ def build_parser():
     from . import experiments
     p = sub.add_parser('experiments', help="rerun the paper's grid of configs, cases and algorithms")
     p.add_argument('--out', default='out/experiments', help='folder for runs.jsonl, tables and plots')
-    p.add_argument('--runs', type=_positive_int, default=50)
-    p.add_argument('--steps', type=_positive_int, default=1000, help='measured steps per run')
-    p.add_argument('--warmup', type=_non_negative_int, default=600)
-    p.add_argument('--seed', type=int, default=1)
-    p.add_argument('--jobs', type=_positive_int, default=None, help='worker processes (default: every core)')
+    p.add_argument('--runs', type=_runs, default=50)
+    p.add_argument('--steps', type=_steps, default=1000, help='measured steps per run')
+    p.add_argument('--warmup', type=_warmup, default=600)
+    p.add_argument('--seed', type=_seed, default=1)
+    p.add_argument('--jobs', type=_jobs, default=None, help='worker processes (default: every core)')
     p.add_argument('--configs', nargs='+', choices=experiments.CONFIGS, default=None)
     p.add_argument('--cases', nargs='+', choices=CASES, default=None)
     p.add_argument('--algorithms', nargs='+', default=None, help='default: krishna parker sj')
@@ -131,14 +172,15 @@ def build_parser():
     _add_run_args(p)
     p.add_argument('--bag', default=None, help='MCAP bag to record (default: a timestamped file under runs/)')
     p.add_argument('--no-bag', action='store_true', help='record no bag')
-    p.add_argument('--agent-timeout', type=float, default=5.0, help='seconds the world waits for an agent')
+    p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=5.0,
+                   help='seconds the world waits for an agent')
     p.set_defaults(func=launch.main)
 
     p = sub.add_parser('ceiling', help='the fraction of targets the best static placement of the sensors sees')
     p.add_argument('--scenario', default='standard', help='bundled scenario name or a YAML path')
     p.add_argument('--cases', nargs='+', choices=CASES, default=list(CASES))
-    p.add_argument('--runs', type=_positive_int, default=4, help='held-still runs the targets are sampled from')
-    p.add_argument('--steps', type=_positive_int, default=1000, help='steps per run after the warm-up')
+    p.add_argument('--runs', type=_runs, default=4, help='held-still runs the targets are sampled from')
+    p.add_argument('--steps', type=_steps, default=1000, help='steps per run after the warm-up')
     p.add_argument('--spacing', type=_float_type(0, strict=True), default=10.0, help='candidate grid spacing')
     p.add_argument('--json', action='store_true', help='print the result as JSON')
     p.set_defaults(func=_lazy_main('coverage'))
@@ -157,7 +199,7 @@ def build_parser():
     pace.add_argument('--rate', type=_float_type(0, strict=True), default=1.0,
                       help='multiple of the recorded sim-time speed (default 1)')
     pace.add_argument('--fast', action='store_true', help='publish as fast as possible')
-    p.add_argument('--delay', type=_float_type(0, strict=False), default=1.0,
+    p.add_argument('--delay', type=_float_type(0, strict=False, high=MAX_WAIT), default=1.0,
                    help='seconds between creating the publishers and the first message, so subscribers match')
     p.set_defaults(func=_lazy_main('replay'))
 
@@ -172,11 +214,11 @@ def _add_bandwidth_parser(sub):
     p = sub.add_parser('bandwidth', help='agent-to-agent bytes per step against targets and sensors',
                        description=bw.__doc__.split('\n\n')[0])
     p.add_argument('--out', default='out/bandwidth', help='folder for bandwidth.csv and bandwidth.png')
-    p.add_argument('--runs', type=_positive_int, default=None,
+    p.add_argument('--runs', type=_runs, default=None,
                    help=f'runs per point (default: {bw.DEFAULT_RUNS}, with --distributed {bw.DEFAULT_DISTRIBUTED_RUNS})')
-    p.add_argument('--steps', type=_positive_int, default=bw.DEFAULT_STEPS,
+    p.add_argument('--steps', type=_steps, default=bw.DEFAULT_STEPS,
                    help="measured steps per run, after the scenario's warm-up (default: %(default)s)")
-    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--seed', type=_seed, default=1)
     p.add_argument('--case', choices=CASES, default='known')
     p.add_argument('--algorithms', nargs='+', choices=sorted(REGISTRY), default=list(bw.ALGORITHMS), metavar='ALG',
                    help=f'default: {" ".join(bw.ALGORITHMS)} (any of {", ".join(sorted(REGISTRY))})')
@@ -188,10 +230,10 @@ def _add_bandwidth_parser(sub):
     p.add_argument('--sensors', nargs='+', type=_choice_of(range(1, 8), f'1 .. 7 (the start positions of {bw.SENSOR_POOL})'),
                    default=list(bw.SENSORS), metavar='N',
                    help=f'sensor counts, the first N starts of {bw.SENSOR_POOL} (default: %(default)s)')
-    p.add_argument('--jobs', type=_positive_int, default=None, help='in-process worker processes (default: every core)')
+    p.add_argument('--jobs', type=_jobs, default=None, help='in-process worker processes (default: every core)')
     p.add_argument('--distributed', action='store_true',
                    help="also run every point over DDS (mtd launch) and compare the evaluator's metered bytes")
-    p.add_argument('--agent-timeout', type=float, default=2.0,
+    p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=2.0,
                    help='with --distributed: seconds the world waits for an agent')
     p.set_defaults(func=bw.main)
 
@@ -200,12 +242,13 @@ def main(argv=None):
     parser = build_parser()
     args, extras = parser.parse_known_args(argv)
     if extras:
-        print(f'mtd {args.command}: error: unrecognized arguments: {" ".join(extras)}', file=sys.stderr)
+        print(f'mtd {args.command}: error: {one_line("unrecognized arguments: " + " ".join(map(short, extras)))}',
+              file=sys.stderr)
         return 2
     try:
         return args.func(args) or 0
     except (ScenarioError, UsageError) as exc:
-        print(f'mtd {args.command}: error: {exc}', file=sys.stderr)
+        print(f'mtd {args.command}: error: {one_line(exc, 1000)}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f'mtd {args.command}: interrupted', file=sys.stderr)

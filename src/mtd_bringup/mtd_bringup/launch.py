@@ -22,6 +22,7 @@ from mtd_core.scenario import load_scenario, resolve_path
 from .processes import DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
 from .progress import Progress
 from .report_format import histogram_table
+from .sim import check_run, no_targets, prepare_bag
 
 
 def default_bag_path(scenario, case, algorithm, run):
@@ -92,6 +93,7 @@ def main(args):
     scenario_path = str(resolve_path(args.scenario).resolve())
     steps = args.steps or scenario.steps
     warmup = scenario.warmup if args.warmup is None else args.warmup
+    check_run(scenario, args.algorithm, steps)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     summaries, dead, complete, bags = [], [], [], []
     with Progress(args.runs, label=f'launch {args.algorithm}/{args.case}') as bar:
@@ -101,7 +103,7 @@ def main(args):
                 bag = Path(args.bag) if args.bag else default_bag_path(scenario.name, args.case, args.algorithm, run)
                 if args.bag and args.runs > 1:
                     bag = bag.with_name(f'{bag.stem}-run{run}{bag.suffix}')
-                bag.parent.mkdir(parents=True, exist_ok=True)
+                prepare_bag(bag)
                 bags.append(str(bag))
             try:
                 summary = launch_run(scenario, scenario_path, args.case, args.algorithm, args.seed, run,
@@ -113,7 +115,10 @@ def main(args):
             dead.append(summary['dead'])
             complete.append(summary['complete'])
             bar.advance()
-    agg = metrics.aggregate(summaries)
+    try:
+        agg = metrics.aggregate(summaries)
+    except ValueError:
+        raise no_targets(scenario, args.runs, steps, warmup) from None
     if args.json:
         out = agg.as_dict()
         out.update(scenario=scenario.name, case=args.case, algorithm=args.algorithm, seed=args.seed,

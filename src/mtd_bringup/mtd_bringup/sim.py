@@ -3,10 +3,12 @@
 import json
 from pathlib import Path
 
+from mtd_core.checks import steps_problem
 from mtd_core.engine import run_once
 from mtd_core.metrics import aggregate
-from mtd_core.scenario import load_scenario
+from mtd_core.scenario import check_algorithm, load_scenario
 
+from .errors import UsageError
 from .progress import Progress
 from .report_format import histogram_table
 
@@ -16,8 +18,43 @@ def bag_path(path, run, runs):
     return path if runs == 1 else path.with_name(f'{path.stem}-run{run}{path.suffix}')
 
 
+def check_run(scenario, algorithm, steps):
+    """UsageError before a run starts that could not finish: parameters too large for the area, too many steps."""
+    check_algorithm(scenario, algorithm)
+    problem = steps_problem(steps, scenario.n_sensors)
+    if problem:
+        raise UsageError(f'--steps: {problem}')
+
+
+def prepare_bag(path):
+    """Make the bag's folder and check that the bag can be written there, before the run it would record."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, 'ab'):
+            pass
+    except OSError as exc:
+        raise UsageError(f'--bag {short_path(path)}: cannot write: {exc.strerror or exc}') from None
+    return path
+
+
+def short_path(path, limit=200):
+    text = str(path)
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
+def no_targets(scenario, runs, steps, warmup):
+    """The one line for runs in which no measured step had a target in the area."""
+    return UsageError(f'{scenario.name}: no measured step of the {runs} run(s) had a target in the area '
+                      f'({steps} steps after {warmup} warm-up steps, emission_rate {scenario.emission_rate:g}): '
+                      f'nothing to average; use more --steps or --warmup')
+
+
 def main(args):
     scenario = load_scenario(args.scenario)
+    steps = args.steps or scenario.steps
+    warmup = scenario.warmup if args.warmup is None else args.warmup
+    check_run(scenario, args.algorithm, steps)
     summaries = []
     with Progress(args.runs, label=f'{args.algorithm}/{args.case}') as bar:
         for run in range(args.runs):
@@ -25,10 +62,8 @@ def main(args):
             if getattr(args, 'bag', None):
                 from mtd_evaluator.recording import InProcessRecording
                 info = {'case': args.case, 'algorithm': args.algorithm, 'seed': args.seed, 'run': run,
-                        'steps': args.steps or scenario.steps,
-                        'warmup': scenario.warmup if args.warmup is None else args.warmup}
-                path = bag_path(args.bag, run, args.runs)
-                path.parent.mkdir(parents=True, exist_ok=True)
+                        'steps': steps, 'warmup': warmup}
+                path = prepare_bag(bag_path(args.bag, run, args.runs))
                 recording = InProcessRecording(path, scenario, info)
             try:
                 result = run_once(scenario, args.case, args.algorithm, args.seed, run, args.steps, args.warmup,
@@ -38,7 +73,10 @@ def main(args):
                     recording.close()
             summaries.append(result.summary())
             bar.advance()
-    agg = aggregate(summaries)
+    try:
+        agg = aggregate(summaries)
+    except ValueError:
+        raise no_targets(scenario, args.runs, steps, warmup) from None
     if args.json:
         out = agg.as_dict()
         out.update(scenario=scenario.name, case=args.case, algorithm=args.algorithm, seed=args.seed)

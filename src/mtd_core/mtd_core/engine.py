@@ -13,6 +13,7 @@ from . import metrics
 from .algorithms import WorldInfo, algorithm_params, make_algorithm
 from .algorithms.base import Observation
 from .packets import PeerMessage, wire_size
+from .scenario import check_algorithm
 from .world import World
 
 
@@ -70,6 +71,7 @@ def transmit(messages):
 def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
              keep_trails=False, on_step=None):
     """One run; `on_step(snapshot, commands, messages)` sees every measured step."""
+    check_algorithm(scenario, algorithm)
     steps = scenario.steps if steps is None else steps
     warmup = scenario.warmup if warmup is None else warmup
     world = World(scenario, case, world_rng(seed, run))

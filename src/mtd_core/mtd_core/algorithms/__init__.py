@@ -1,6 +1,8 @@
 """The algorithm registry: one module per algorithm, one name each, and their parameters."""
 
-from ..checks import number_problem
+import math
+
+from ..checks import SHOWN, number_problem, short
 from .base import Algorithm, Observation, WorldInfo
 from .krishna import Krishna
 from .local import Local
@@ -31,27 +33,91 @@ def make_algorithm(name, sensor_id, info, params, rng):
     return cls(sensor_id, info, params, rng)
 
 
-def check_algorithm_params(algorithms):
-    """Check a scenario's `algorithms` block: known names and parameters, values of the defaults' types."""
+_PROBABILITY = (0.0, 1.0)
+_WEIGHT = (0.0, 100.0)
+_FRACTION_OF_REACH = (0.0, 10.0)
+#: (low, high) of every numeric parameter, inclusive: the ranges in which each means what its algorithm says
+#: and keeps a step's work bounded. Cross-field limits (lattice and grid sizes) are in `_scale_problem`.
+RANGES = {
+    'random': {'turn_probability': _PROBABILITY},
+    'krishna': {'horizon': (1, 20), 'cell': (0.0, None), 'density_cell': (0.0, None), 'overlap_penalty': (0.0, 1.0),
+                'transit_samples': (1, 200_000), 'rays': (1, 200_000)},
+    'parker': {**{k: _FRACTION_OF_REACH for k in ('do1', 'do2', 'do3', 'do4', 'dr1', 'dr2')},
+               **{k: _WEIGHT for k in ('w_target', 'w_sensor', 'w_obstacle', 'w_shared')},
+               'turn_probability': _PROBABILITY},
+    'sj': {'region_cell': (0.0, 100.0), 'min_region': (0.0, 10.0), 'hop_cost': _WEIGHT, 'margin': _WEIGHT,
+           'replan_probability': _PROBABILITY, 'keep': _FRACTION_OF_REACH, 'shared_weight': _WEIGHT,
+           'repel_range': _FRACTION_OF_REACH, 'w_repel': _WEIGHT, 'turn_probability': _PROBABILITY},
+}
+RANGES['local'] = {k: RANGES['parker'][k] for k in Local.defaults}
+#: Parker's cut-offs are the corners of piecewise-linear profiles: each at most the next.
+ORDERED = {'parker': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2')), 'local': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2'))}
+#: Krishna's lattice nodes and density cells per side, SJ's grid cells per side.
+MAX_LATTICE_ACROSS = 1000
+MAX_DENSITY_CELLS_ACROSS = 100
+MAX_SJ_CELLS_ACROSS = 50
+
+
+def check_algorithm_params(algorithms, area=None, fov=None, sensor_speed=None):
+    """Check a scenario's `algorithms` block: known names and parameters, values of the defaults' types in RANGES.
+
+    With the scenario's `area`, `fov` and `sensor_speed`, the sizes the
+    parameters give the algorithms' lattices and grids are checked too.
+    """
     for name, params in algorithms.items():
-        if name not in REGISTRY:
-            raise ParameterError(f'algorithms.{name}', f'unknown algorithm (known: {", ".join(sorted(REGISTRY))})')
+        if not isinstance(name, str) or name not in REGISTRY:
+            raise ParameterError(f'algorithms.{_name(name)}', f'unknown algorithm (known: {", ".join(sorted(REGISTRY))})')
         if not isinstance(params, dict):
             raise ParameterError(f'algorithms.{name}', f'must be a mapping of parameters, got {type(params).__name__}')
         defaults = REGISTRY[name].defaults
         for key, value in params.items():
-            field = f'algorithms.{name}.{key}'
-            if key not in defaults:
+            field = f'algorithms.{name}.{_name(key)}'
+            if not isinstance(key, str) or key not in defaults:
                 raise ParameterError(field, f'unknown parameter (known: {", ".join(sorted(defaults)) or "none"})')
-            _check_value(field, value, type(defaults[key]))
+            _check_value(field, value, type(defaults[key]), RANGES.get(name, {}).get(key, (None, None)))
+        merged = {**defaults, **params}
+        for chain in ORDERED.get(name, ()):
+            for a, b in zip(chain, chain[1:]):
+                if merged[a] > merged[b]:
+                    raise ParameterError(f'algorithms.{name}.{a}', f'must be at most {b} ({merged[b]:g}), got {merged[a]:g}')
+        if area is not None:
+            problem = _scale_problem(name, merged, area, fov, sensor_speed)
+            if problem:
+                raise ParameterError(*problem)
 
 
-def _check_value(field, value, expected):
+def _name(key):
+    """A field name for a message: a string as it is (cut), anything else as its repr (cut)."""
+    return (key if len(key) <= SHOWN else key[:SHOWN - 3] + '...') if isinstance(key, str) else short(key)
+
+
+def _scale_problem(name, p, area, fov, sensor_speed):
+    """(field, problem) when the parameters make a lattice or grid too large or too coarse for the scenario."""
+    if name == 'krishna':
+        top = sensor_speed / math.sqrt(2.0)
+        cell = p['cell'] or top
+        if not area / MAX_LATTICE_ACROSS <= cell <= top + 1e-9:
+            why = 'sensor_speed / sqrt(2) so that a diagonal is one step' if cell > top else \
+                f'area / {MAX_LATTICE_ACROSS}, at most {MAX_LATTICE_ACROSS} lattice nodes across'
+            return 'algorithms.krishna.cell', f'{cell:g} is not in [{area / MAX_LATTICE_ACROSS:g}, {top:g}] ({why})'
+        if not area / MAX_DENSITY_CELLS_ACROSS <= p['density_cell'] <= area:
+            return ('algorithms.krishna.density_cell', f'must be in [{area / MAX_DENSITY_CELLS_ACROSS:g}, {area:g}] '
+                    f'(at most {MAX_DENSITY_CELLS_ACROSS} density cells across), got {p["density_cell"]:g}')
+    if name == 'sj':
+        cells = area / (p['region_cell'] * fov.width) if p['region_cell'] > 0 else math.inf
+        if cells > MAX_SJ_CELLS_ACROSS + 0.5:
+            return ('algorithms.sj.region_cell', f'{p["region_cell"]:g} FOVs makes {cells:.0f} grid cells across the '
+                    f'area, at most {MAX_SJ_CELLS_ACROSS} are allowed')
+    return None
+
+
+def _check_value(field, value, expected, bounds):
     if expected is bool:
         if not isinstance(value, bool):
-            raise ParameterError(field, f'must be true or false, got {value!r}')
+            raise ParameterError(field, f'must be true or false, got {short(value)}')
         return
-    problem = number_problem(value, expected, positive=False)
+    low, high = bounds
+    problem = number_problem(value, expected, positive=False, low=low, high=high)
     if problem:
         raise ParameterError(field, problem)
 
