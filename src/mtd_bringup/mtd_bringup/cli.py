@@ -7,7 +7,7 @@ code 2, like every other bad input.
 import argparse
 import sys
 
-from mtd_core.checks import MAX_SEED, MAX_STEPS, MAX_WARMUP, short
+from mtd_core.checks import MAX_RUNS, MAX_SEED, MAX_STEPS, MAX_WARMUP, short
 from mtd_core.scenario import CASES, ScenarioError
 
 from .errors import UsageError
@@ -39,9 +39,7 @@ def one_line(message, limit=300):
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
-#: Runs of one command and worker processes: far above the paper's 50 runs and any machine's cores,
-#: low enough that a typo cannot start a job that never ends or a fork bomb.
-MAX_RUNS = 10_000
+#: Worker processes: far above any machine's cores, low enough that a typo is not a fork bomb.
 MAX_JOBS = 256
 #: Seconds a command may be told to wait (--agent-timeout, --delay): time.sleep refuses much more.
 MAX_WAIT = 3600.0

@@ -31,6 +31,8 @@ from .report import open_run_bag
 _INFINITE = dict(zip(('sec', 'nsec'), INFINITE))
 _ACK_TIMEOUT = Duration(seconds=1)
 _FINAL_ACK_WAIT = 2.0
+#: Steps after the last measured one a recorder may still log messages at (the end event, late histograms).
+_SLACK_STEPS = 10
 
 
 @dataclasses.dataclass
@@ -93,6 +95,12 @@ def load(path):
     run = open_run_bag(path)
     reader = read_bag(run.path, raw=True)
     messages = sorted(reader, key=lambda m: m.log_time_ns)
+    # A paced replay sleeps for the gaps between log times: one outside the run would make it sleep for ages.
+    end = (run.warmup + run.steps + _SLACK_STEPS) * topics.STEP_NS
+    late = next((m for m in reversed(messages) if m.log_time_ns > end), None)
+    if late is not None:
+        raise BagError(f'{run.path}: a message on {late.topic} has log time {late.log_time_ns} ns, after the run '
+                       f'({run.warmup} + {run.steps} steps end at {end} ns)')
     types = {m.topic: m.msg_type for m in messages}
     texts = offered_qos_texts(run.path)
     qos = {topic: qos_profile(texts.get(topic), f'{run.path}: {topic}') for topic in types}

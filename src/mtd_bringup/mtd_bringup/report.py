@@ -23,6 +23,7 @@ from std_msgs.msg import UInt32MultiArray
 from visualization_msgs.msg import Marker
 
 from mtd_core import metrics
+from mtd_core.checks import MAX_RUNS, MAX_SEED, MAX_STEPS, MAX_WARMUP
 from mtd_core.scenario import parse_scenario
 from mtd_interfaces import convert, topics
 from mtd_interfaces.bag import BagError, read_bag, read_metadata
@@ -60,9 +61,13 @@ def open_run_bag(path):
     if missing:
         raise BagError(f"{path}: 'mtd' metadata lacks {', '.join(missing)}")
     try:
-        numbers = {k: int(info.get(k, 0)) for k in ('seed', 'run', 'steps', 'warmup')}
+        numbers = {k: int(info.get(k, '0')) if len(info.get(k, '0')) <= 30 else None
+                   for k in ('seed', 'run', 'steps', 'warmup')}
     except ValueError:
-        raise BagError(f"{path}: 'mtd' metadata has a non-integer seed, run, steps or warmup") from None
+        numbers = {'seed': None}
+    for key, high in (('seed', MAX_SEED), ('run', MAX_RUNS), ('steps', MAX_STEPS), ('warmup', MAX_WARMUP)):
+        if numbers.get(key) is None or not 0 <= numbers[key] <= high:
+            raise BagError(f"{path}: 'mtd' metadata's {key} is not a whole number in 0 .. {high}")
     scenario = parse_scenario(info['scenario_yaml'], f'{path} (embedded scenario)', legacy_fov=True)
     scenario = dataclasses.replace(scenario, name=info['scenario'])
     return RunBag(path=path, scenario=scenario, case=info['case'], algorithm=info['algorithm'], **numbers)

@@ -33,8 +33,8 @@ def prepare_bag(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, 'ab'):
             pass
-    except OSError as exc:
-        raise UsageError(f'--bag {short_path(path)}: cannot write: {exc.strerror or exc}') from None
+    except (OSError, ValueError) as exc:   # ValueError: a NUL in the path
+        raise UsageError(f'--bag {short_path(path)}: cannot write: {getattr(exc, "strerror", None) or exc}') from None
     return path
 
 

@@ -19,6 +19,9 @@ MAX_SENSORS = 64
 #: Measured steps of a run whatever its size: 10^5 s of sim time, many hours of wall time.
 MAX_STEPS = 1_000_000
 
+#: Runs of one command: far above the paper's 50, low enough that a typo cannot start a job that never ends.
+MAX_RUNS = 10_000
+
 #: Warm-up steps: time only (nothing is kept per warm-up step), so the same bound.
 MAX_WARMUP = 1_000_000
 

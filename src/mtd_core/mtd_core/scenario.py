@@ -82,6 +82,9 @@ MAX_NODES = 100_000
 #: Obstacles listed as segments, and drawn at random (each draw is tried up to 10000 times, so fewer).
 MAX_OBSTACLES = 1000
 MAX_RANDOM_OBSTACLES = 50
+#: Draws random_obstacles tries in all: an impossible layout is refused in about a second, not minutes;
+#: the bundled layouts need a few hundred.
+MAX_OBSTACLE_DRAWS = 20_000
 #: Area side: large enough for any layout, small enough that coordinates stay exact to far below a step.
 MIN_AREA, MAX_AREA = 10.0, 1e5
 #: At most this many FOV widths (and Krishna lattice cells, and target paths) across the area:
@@ -127,7 +130,7 @@ def load_scenario(name_or_path):
 
 def _cut(text, limit=200):
     """A path or name cut for a one-line message."""
-    text = str(text)
+    text = ' '.join(str(text).split())
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
@@ -192,8 +195,9 @@ def _load_yaml(text, source):
     """yaml.safe_load within the limits: the same data for any document inside them."""
     if len(text) > MAX_SCENARIO_BYTES or len(text.encode('utf-8', 'surrogatepass')) > MAX_SCENARIO_BYTES:
         _check_size(MAX_SCENARIO_BYTES + 1, source)
-    loader = _LimitedLoader(text)
+    loader = None
     try:
+        loader = _LimitedLoader(text)
         node = loader.get_single_node()
         if node is None:
             return None
@@ -204,11 +208,12 @@ def _load_yaml(text, source):
     except yaml.YAMLError as exc:
         mark = getattr(exc, 'problem_mark', None)
         where = f' at line {mark.line + 1}' if mark else ''
-        raise ScenarioError(f'{source}: not valid YAML{where}: {_cut(getattr(exc, "problem", exc))}') from None
+        raise ScenarioError(f'{source}: not valid YAML{where}: {_cut(getattr(exc, "problem", None) or exc)}') from None
     except (ValueError, OverflowError, TypeError, RecursionError) as exc:
         raise ScenarioError(f'{source}: not valid YAML: {_cut(exc)}') from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def parse_scenario(text, source='<scenario>', legacy_fov=False):
@@ -248,6 +253,9 @@ def _build(data, source, text, legacy_fov=False):
     for key, kind in _FIELDS.items():
         if key in data and kind in (str, list, dict) and not isinstance(data[key], kind):
             _fail(source, key, f'must be a {kind.__name__}, got {type(data[key]).__name__}')
+    if not isinstance(data['obstacles'], (dict, list)):
+        _fail(source, 'obstacles', f'must be a list of segments or a mapping (count, seed, ...), '
+                                   f'got {type(data["obstacles"]).__name__}')
 
     area = _number(source, 'area', data['area'], low=MIN_AREA, high=MAX_AREA)
     fov = _fov(source, data['fov'], area, legacy_fov)
@@ -451,7 +459,7 @@ def random_obstacles(count, seed, area, min_length, max_length, clearance, senso
     rng = np.random.default_rng(seed)
     points = np.array(sensors, dtype=float)
     segments = np.zeros((0, 4))
-    for _ in range(10000 * max(count, 1)):
+    for _ in range(min(10000 * max(count, 1), MAX_OBSTACLE_DRAWS)):
         if len(segments) == count:
             break
         length = rng.uniform(min_length, max_length)
@@ -468,7 +476,8 @@ def random_obstacles(count, seed, area, min_length, max_length, clearance, senso
             continue
         segments = np.vstack([segments, seg])
     if len(segments) < count:
-        raise ScenarioError(f'obstacles: could not place {count} obstacles with clearance {clearance}')
+        raise ScenarioError(f'obstacles: could not place {count} obstacles with clearance {clearance} '
+                            f'in {min(10000 * max(count, 1), MAX_OBSTACLE_DRAWS)} draws')
     return segments
 
 

@@ -226,7 +226,7 @@ def decode_event(msg):
     """The run event of a String, as a dict, checked as far as its readers rely on it."""
     try:
         event = json.loads(msg.data)
-    except ValueError:
+    except (ValueError, RecursionError):   # RecursionError: nesting deeper than the interpreter's stack
         raise MessageError('event is not JSON') from None
     if not isinstance(event, dict) or not isinstance(event.get('event'), str):
         raise MessageError('event is not a JSON object with an "event" name')
