@@ -3,8 +3,18 @@
 import os
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from mtd_bringup.processes import DomainLease, clean_shared_memory
+
+# The fuzz tests (test_fuzz.py): a bounded number of examples in `make test`, thousands in a nightly run
+# (HYPOTHESIS_PROFILE=nightly, README "Testing"). No deadline: one core shared with other work makes
+# single examples slow now and then; each test bounds its own time where a hang is what it looks for.
+_FUZZ = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+             print_blob=True)
+settings.register_profile('bounded', max_examples=60, **_FUZZ)
+settings.register_profile('nightly', max_examples=5000, **_FUZZ)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'bounded'))
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
