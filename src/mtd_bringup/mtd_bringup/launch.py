@@ -27,6 +27,7 @@ from mtd_interfaces import auth
 from .processes import DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
 from .progress import Progress
 from .report_format import histogram_table
+from .sim import check_run, no_targets, prepare_bag
 
 
 def default_bag_path(scenario, case, algorithm, run):
@@ -129,6 +130,7 @@ def main(args):
     scenario_path = str(resolve_path(args.scenario).resolve())
     steps = args.steps or scenario.steps
     warmup = scenario.warmup if args.warmup is None else args.warmup
+    check_run(scenario, args.algorithm, steps)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     summaries, dead, complete, bags, trouble, dropped, intruders = [], [], [], [], [], [], []
     with Progress(args.runs, label=f'launch {args.algorithm}/{args.case}') as bar:
@@ -138,7 +140,7 @@ def main(args):
                 bag = Path(args.bag) if args.bag else default_bag_path(scenario.name, args.case, args.algorithm, run)
                 if args.bag and args.runs > 1:
                     bag = bag.with_name(f'{bag.stem}-run{run}{bag.suffix}')
-                bag.parent.mkdir(parents=True, exist_ok=True)
+                prepare_bag(bag)
                 bags.append(str(bag))
             try:
                 logs = bag.with_name(f'{bag.stem}.logs') if bag is not None else None
@@ -155,7 +157,10 @@ def main(args):
             dropped.append(summary.get('dropped', []))
             intruders.append(summary.get('intruders', []))
             bar.advance()
-    agg = metrics.aggregate(summaries)
+    try:
+        agg = metrics.aggregate(summaries)
+    except ValueError:
+        raise no_targets(scenario, args.runs, steps, warmup) from None
     if args.json:
         out = agg.as_dict()
         out.update(scenario=scenario.name, case=args.case, algorithm=args.algorithm, seed=args.seed,
