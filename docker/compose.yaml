@@ -22,6 +22,12 @@
 #                      not 2): the parameter is declared as a double
 #   ROS_DOMAIN_ID      0 by default; `mtd launch` leases 1..101 only, so a
 #                      concurrent launch on the host never shares it
+#   MTD_PEER_TIMEOUT   seconds an agent waits for a silent peer: half of
+#                      MTD_AGENT_TIMEOUT, as `mtd launch` gives it
+#   MTD_RUN_KEY_FILE   the run's secret key on the host, mounted read-only into
+#                      every container (default ../runs/run.key). Make it first:
+#                        (umask 077 && mkdir -p runs && head -c 32 /dev/urandom > runs/run.key)
+#                      Every lockstep message is sealed with it (docs/security.md).
 #
 # The file is checked by tests/test_docker.py (Docker cannot run on the dev
 # machine): every command is a `ros2 run` of a real executable with only
@@ -54,6 +60,8 @@ x-common: &common
   init: true
   stop_signal: SIGINT
   restart: "no"
+  volumes:
+    - ${MTD_RUN_KEY_FILE:-../runs/run.key}:/run/mtd/run.key:ro
   environment:
     ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-0}
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
@@ -73,10 +81,12 @@ services:
       -p warmup:=${MTD_WARMUP:--1}
       -p agent_timeout:=${MTD_AGENT_TIMEOUT:-5.0}
       -p use_sim_time:=false
+      -p run_key_file:=/run/mtd/run.key
 
   evaluator:
     <<: *common
     volumes:
+      - ${MTD_RUN_KEY_FILE:-../runs/run.key}:/run/mtd/run.key:ro
       - ../runs:/ws/runs
     command: >-
       ros2 run mtd_evaluator evaluator --ros-args -r __node:=mtd_evaluator
@@ -90,6 +100,7 @@ services:
       -p summary_path:=/ws/runs/${MTD_SCENARIO:-standard}-${MTD_CASE:-known}-${MTD_ALGORITHM:-sj}-seed${MTD_SEED:-1}-run${MTD_RUN:-0}.json
       -p bag_path:=/ws/runs/${MTD_SCENARIO:-standard}-${MTD_CASE:-known}-${MTD_ALGORITHM:-sj}-seed${MTD_SEED:-1}-run${MTD_RUN:-0}.mcap
       -p use_sim_time:=true
+      -p run_key_file:=/run/mtd/run.key
 
   # One agent per sensor of the scenario, sensor_id 0..4.
   agent_0:
@@ -99,6 +110,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=0 -p use_sim_time:=true
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
 
   agent_1:
     <<: *common
@@ -107,6 +119,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=1 -p use_sim_time:=true
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
 
   agent_2:
     <<: *common
@@ -115,6 +128,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=2 -p use_sim_time:=true
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
 
   agent_3:
     <<: *common
@@ -123,6 +137,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=3 -p use_sim_time:=true
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
 
   agent_4:
     <<: *common
@@ -131,3 +146,4 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=4 -p use_sim_time:=true
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key

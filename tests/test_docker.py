@@ -225,7 +225,8 @@ def test_every_service_is_ros2_run_of_an_installed_executable_with_declared_para
 def test_services_are_the_launch_graph_with_exactly_its_node_names_and_parameters():
     scenario = load_scenario(compose_scenario())
     expected = {node: (package, exe, params) for _, package, exe, node, params in node_commands(
-        'standard', 'known', 'sj', 1, 0, 0, -1, scenario.n_sensors, 'summary.json', 'bag.mcap', 2.0)}
+        'standard', 'known', 'sj', 1, 0, 0, -1, scenario.n_sensors, 'summary.json', 'bag.mcap', 5.0,
+        '/run/mtd/run.key')}
     got = {}
     for service, (package, exe, node, params) in services().items():
         assert node not in got, f'two services start node {node}'

@@ -26,7 +26,7 @@ from mtd_interfaces import auth
 
 from .processes import DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
 from .progress import Progress
-from .report_format import histogram_table
+from .report_format import histogram_table, trouble_lines
 from .sim import check_run, no_targets, prepare_bag
 
 
@@ -102,23 +102,6 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
                 keep.mkdir(parents=True, exist_ok=True)
                 for log in Path(tmp).glob('*.log'):
                     shutil.copy(log, keep / log.name)
-
-
-def trouble_lines(summary):
-    """One line per kind of trouble in a run's summary: dropped messages and strangers on its topics."""
-    lines = []
-    by_kind = {}
-    for row in summary.get('dropped', []):
-        key = (row['node'], row['kind'])
-        total, where = by_kind.get(key, (0, set()))
-        by_kind[key] = (total + row['count'], where | {f'{row["topic"]} (as {row["writer"]})'})
-    for (node, kind), (total, where) in sorted(by_kind.items()):
-        shown = ', '.join(sorted(where)[:4]) + (f' and {len(where) - 4} more' if len(where) > 4 else '')
-        lines.append(f'the {node} dropped {total} messages ({kind}): {shown}')
-    for row in summary.get('intruders', []):
-        lines.append(f'{row["topic"]} had {len(row["writers"])} writers, the run has {row["expected"]}: '
-                     f'{", ".join(row["writers"])}')
-    return lines
 
 
 def _raise_interrupt(signum, frame):

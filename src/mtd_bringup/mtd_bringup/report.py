@@ -29,7 +29,7 @@ from mtd_interfaces import convert, topics
 from mtd_interfaces.bag import BagError, read_bag, read_metadata
 
 from .errors import UsageError
-from .report_format import histogram_table
+from .report_format import histogram_table, trouble_lines
 
 #: Keys the 'mtd' metadata record of a run bag must hold.
 RUN_KEYS = ('scenario', 'scenario_yaml', 'case', 'algorithm', 'seed', 'steps', 'warmup')
@@ -202,6 +202,16 @@ def write_plots(report, agg, out_dir, title):
     plt.close(fig)
 
 
+def live_trouble(path):
+    """The trouble lines of the run that recorded the bag (its 'mtd_trouble' metadata), if it has any."""
+    record = read_metadata(path).get('mtd_trouble', {})
+    try:
+        return trouble_lines({'dropped': json.loads(record.get('dropped', '[]')),
+                              'intruders': json.loads(record.get('intruders', '[]'))})
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return ["the bag's mtd_trouble metadata is not what a recorder writes"]
+
+
 def _show(counts):
     return 'none' if counts is None else '[' + ' '.join(str(int(c)) for c in counts) + ']'
 
@@ -255,5 +265,7 @@ def main(args):
             print(f'  recorded /mtd/histogram: all {len(report.recorded)} steps match the recomputed histograms')
         if report.dropped:
             print(f'  {report.dropped} malformed messages were dropped, as the evaluator drops them')
+        for line in live_trouble(path):
+            print(f'  during the run: {line}')
         print(f'  written: {out_dir}/ (histogram.csv, k_histogram.png, trails.png)')
     return 1 if mismatches else 0

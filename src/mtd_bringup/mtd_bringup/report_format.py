@@ -25,3 +25,20 @@ def write_csv(rows, columns, path, float_format='.6f'):
         writer.writerow(columns)
         for r in rows:
             writer.writerow([r[c] if isinstance(r[c], (str, int)) else format(r[c], float_format) for c in columns])
+
+
+def trouble_lines(summary):
+    """One line per kind of trouble in a run's summary: dropped messages and strangers on its topics."""
+    lines = []
+    by_kind = {}
+    for row in summary.get('dropped', []):
+        key = (row['node'], row['kind'])
+        total, where = by_kind.get(key, (0, set()))
+        by_kind[key] = (total + row['count'], where | {f'{row["topic"]} (as {row["writer"]})'})
+    for (node, kind), (total, where) in sorted(by_kind.items()):
+        shown = ', '.join(sorted(where)[:4]) + (f' and {len(where) - 4} more' if len(where) > 4 else '')
+        lines.append(f'the {node} dropped {total} messages ({kind}): {shown}')
+    for row in summary.get('intruders', []):
+        lines.append(f'{row["topic"]} had {len(row["writers"])} writers, the run has {row["expected"]}: '
+                     f'{", ".join(row["writers"])}')
+    return lines
