@@ -59,6 +59,16 @@ def _whole_number(text, low, kind, high=None):
     return value
 
 
+def _domain_id(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 232:
+        raise argparse.ArgumentTypeError(f'a ROS domain id is a whole number in 0 .. 232, got {text[:30]!r}')
+    return value
+
+
 def _key_file(text):
     from mtd_interfaces.auth import RunKeyError, read_key_file
     try:
@@ -181,6 +191,16 @@ def build_parser():
     p.add_argument('--no-bag', action='store_true', help='record no bag')
     p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=5.0,
                    help='seconds the world waits for an agent')
+    p.add_argument('--nodes', default=None, metavar='LIST',
+                   help='start only these nodes of the run here: world, evaluator, agent:I, agent:I-J (comma list)')
+    p.add_argument('--domain-id', type=_domain_id, default=None, metavar='N',
+                   help="the run's ROS_DOMAIN_ID, the same on every host (default: a free one of this machine)")
+    p.add_argument('--discovery', default='localhost', metavar='HOW',
+                   help='how the nodes find each other: localhost (default), subnet, or server=HOST:PORT[,HOST:PORT]')
+    p.add_argument('--startup-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=120.0,
+                   help='seconds the world waits for the agents before the first step')
+    p.add_argument('--accept-degraded', action='store_true',
+                   help='exit 0 even when an agent never joined or was lost (the run is still reported as degraded)')
     p.add_argument('--run-key-file', type=_key_file, default=None, metavar='FILE',
                    help='the run key (any file of 16 or more random bytes, e.g. head -c 32 /dev/urandom > run.key); '
                         'default: a fresh key for each run')

@@ -9,6 +9,7 @@ dropped, strangers writing the run's topics), keeps every node's log next
 to the bag, and stops every process it started, Ctrl-C included.
 """
 
+import contextlib
 import datetime
 import json
 import shutil
@@ -24,10 +25,13 @@ from mtd_core import metrics
 from mtd_core.scenario import load_scenario, resolve_path
 from mtd_interfaces import auth
 
-from .processes import DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
+from .errors import UsageError
+from .processes import Discovery, DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
 from .progress import Progress
 from .report_format import histogram_table, trouble_lines
 from .sim import check_run, no_targets, prepare_bag
+
+LOCALHOST = Discovery()
 
 
 def default_bag_path(scenario, case, algorithm, run):
@@ -36,64 +40,89 @@ def default_bag_path(scenario, case, algorithm, run):
 
 
 def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_sensors,
-                  summary_path, bag_path, agent_timeout, key_path):
+                  summary_path, bag_path, agent_timeout, key_path, startup_timeout=120.0):
     """(name, package, executable, node name, parameters) of every process of one run.
 
-    An agent waits for a silent peer half as long as the world waits for an
-    agent, so a dead agent never takes its waiting peers down with it.
+    Every node gets the run's whole description it can check (scenario,
+    seed, run, and what it uses of case, algorithm, steps and warm-up), so a
+    part started on another host from the same flags cannot disagree
+    unnoticed. An agent waits for a silent peer half as long as the world
+    waits for an agent, so a dead agent never takes its waiting peers down
+    with it; agents and evaluator give up on a world silent for three
+    agent timeouts.
     """
     common = {'scenario': scenario_path, 'seed': seed, 'run': run, 'use_sim_time': True,
               'run_key_file': str(key_path)}
-    world = {**common, 'case': case, 'steps': steps, 'warmup': warmup, 'agent_timeout': agent_timeout}
+    world_timeout = 3 * agent_timeout
+    world = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
+             'agent_timeout': agent_timeout, 'startup_timeout': startup_timeout}
     world['use_sim_time'] = False
     evaluator = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
-                 'summary_path': str(summary_path), 'bag_path': str(bag_path or '')}
+                 'summary_path': str(summary_path), 'bag_path': str(bag_path or ''), 'world_timeout': world_timeout}
     out = [('world', 'mtd_world', 'world', 'mtd_world', world),
            ('evaluator', 'mtd_evaluator', 'evaluator', 'mtd_evaluator', evaluator)]
     for i in range(n_sensors):
-        agent = {**common, 'algorithm': algorithm, 'sensor_id': i, 'peer_timeout': agent_timeout / 2}
+        agent = {**common, 'algorithm': algorithm, 'sensor_id': i, 'peer_timeout': agent_timeout / 2,
+                 'world_timeout': world_timeout}
         out.append((f'agent_{i}', 'mtd_sensor_agent', 'agent', f'mtd_agent_{i}', agent))
     return out
 
 
-def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmup, bag_path,
-               agent_timeout=5.0, on_start=None, keep_logs=None, timeout=None, key_file=None):
-    """One distributed run; returns the evaluator's summary dict.
+def parse_nodes(text, n_sensors):
+    """The node names of `--nodes world,evaluator,agent:I,agent:I-J`; ValueError says what is wrong."""
+    names = []
+    for item in text.split(','):
+        item = item.strip()
+        if item in ('world', 'evaluator'):
+            names.append(item)
+            continue
+        kind, _, ids = item.partition(':')
+        first, _, last = ids.partition('-')
+        if kind != 'agent' or not first.isdigit() or not (last or first).isdigit():
+            raise ValueError(f'{item!r} is not world, evaluator, agent:I or agent:I-J')
+        lo, hi = int(first), int(last or first)
+        if not lo <= hi < n_sensors:
+            raise ValueError(f'{item!r}: the scenario has sensors 0 .. {n_sensors - 1}')
+        names += [f'agent_{i}' for i in range(lo, hi + 1)]
+    if len(set(names)) != len(names):
+        raise ValueError(f'{text!r} names a node twice')
+    return names
 
-    `keep_logs`: a directory that gets every node's log when the run is over.
-    `key_file`: the run key to use (a fresh one otherwise).
+
+def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmup, bag_path,
+               agent_timeout=5.0, on_start=None, keep_logs=None, timeout=None, key_file=None,
+               nodes=None, domain_id=None, discovery=LOCALHOST, startup_timeout=120.0):
+    """One distributed run, or this host's part of it; returns the evaluator's summary (None without one).
+
+    `nodes`: the names to start here (default: all). `domain_id`: the run's
+    domain (default: a leased one). `keep_logs`: a directory that gets every
+    node's log when the run is over. `key_file`: the run key (default: a
+    fresh one, which only works when every node runs here).
     """
-    with DomainLease() as lease, tempfile.TemporaryDirectory(prefix='mtd-launch-') as tmp:
-        env = isolated_env(lease.domain_id)
+    lease = DomainLease() if domain_id is None else contextlib.nullcontext()
+    with lease, tempfile.TemporaryDirectory(prefix='mtd-launch-') as tmp:
+        domain = lease.domain_id if domain_id is None else domain_id
+        env = isolated_env(domain, discovery=discovery)
         summary_path = Path(tmp) / 'summary.json'
         key_path = key_file or auth.write_key_file(Path(tmp) / 'run.key')
         procs = ProcessGroup(env, tmp)
         total = warmup + steps
-        timeout = timeout or 120.0 + total * 0.5
+        timeout = timeout or startup_timeout + 60.0 + total * 0.5
+        commands = node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors,
+                                 summary_path, bag_path, agent_timeout, key_path, startup_timeout)
+        wanted = set(nodes) if nodes is not None else {c[0] for c in commands}
         try:
-            for name, package, exe, node_name, params in node_commands(
-                    scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors,
-                    summary_path, bag_path, agent_timeout, key_path):
-                procs.start(name, [str(resolve_executable(package, exe)), *ros_args(node_name, params)])
+            for name, package, exe, node_name, params in commands:
+                if name in wanted:
+                    procs.start(name, [str(resolve_executable(package, exe)), *ros_args(node_name, params)])
             if on_start is not None:
-                on_start(lease.domain_id, procs)
-            deadline = time.monotonic() + timeout
-            while procs.children['world'].poll() is None:
-                if time.monotonic() > deadline:
-                    raise LaunchError(f'run did not finish within {timeout:.0f} s')
-                if procs.children['evaluator'].poll() not in (None, 0):
-                    raise LaunchError(f'the evaluator failed: {procs.log_tail("evaluator")}')
-                time.sleep(0.05)
-            if procs.children['world'].returncode != 0:
-                raise LaunchError(f'the world failed (exit {procs.children["world"].returncode}): '
-                                  f'{procs.log_tail("world")}')
-            if not procs.wait(['evaluator'], 30.0):
-                raise LaunchError(f'the evaluator did not finish within 30 s of the world: '
-                                  f'{procs.log_tail("evaluator")}')
+                on_start(domain, procs)
+            _wait_for_the_run(procs, time.monotonic() + timeout, timeout)
+            if 'evaluator' not in procs.children:
+                return None
             if not summary_path.exists():
                 raise LaunchError(f'the evaluator exited (code {procs.children["evaluator"].returncode}) '
                                   f'without a summary: {procs.log_tail("evaluator")}')
-            procs.wait([n for n in procs.children if n.startswith('agent_')], 5.0)
             return json.loads(summary_path.read_text())
         finally:
             procs.stop()
@@ -104,8 +133,41 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
                     shutil.copy(log, keep / log.name)
 
 
+def _wait_for_the_run(procs, deadline, timeout):
+    """Until the run is over for the nodes started here; LaunchError with the culprit's last words otherwise.
+
+    The world ends the run; without it here, the evaluator does, and with
+    neither, the agents (each on the world's end event).
+    """
+    children = procs.children
+    leader = 'world' if 'world' in children else 'evaluator' if 'evaluator' in children else None
+    waiting = [leader] if leader else list(children)
+    while any(children[name].poll() is None for name in waiting):
+        if time.monotonic() > deadline:
+            raise LaunchError(f'run did not finish within {timeout:.0f} s')
+        if leader == 'world' and 'evaluator' in children and children['evaluator'].poll() not in (None, 0):
+            raise LaunchError(f'the evaluator failed: {procs.log_tail("evaluator")}')
+        time.sleep(0.05)
+    for name in waiting:
+        if children[name].returncode != 0:
+            raise LaunchError(f'{name.replace("_", " ")} failed (exit {children[name].returncode}): '
+                              f'{procs.log_tail(name, 1)}')
+    if leader == 'world' and 'evaluator' in children and not procs.wait(['evaluator'], 30.0):
+        raise LaunchError(f'the evaluator did not finish within 30 s of the world: {procs.log_tail("evaluator")}')
+    procs.wait([n for n in children if n.startswith('agent_')], 5.0)
+
+
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
+
+
+def degraded_lines(summary):
+    """Why a run is not a whole one: each sensor lost (from which step, why), and steps the evaluator missed."""
+    lines = [f'sensor {d["sensor"]} lost from step {d["step"]}: {d["reason"]}' for d in summary.get('degraded', [])]
+    if not summary['complete']:
+        lines.append(f'the evaluator has {len(summary["counts"])} of the run\'s steps; '
+                     f'{summary.get("aborted") or "it missed the others"}')
+    return lines
 
 
 def main(args):
@@ -114,12 +176,22 @@ def main(args):
     steps = args.steps or scenario.steps
     warmup = scenario.warmup if args.warmup is None else args.warmup
     check_run(scenario, args.algorithm, steps)
+    try:
+        nodes = parse_nodes(args.nodes, scenario.n_sensors) if args.nodes else None
+        discovery = Discovery.parse(args.discovery)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if nodes is not None and args.run_key_file is None and len(nodes) < 2 + scenario.n_sensors:
+        raise UsageError('--nodes starts part of a run: give every part the same --run-key-file')
+    if nodes is not None and 'evaluator' not in nodes and not args.no_bag and args.bag:
+        raise UsageError('--bag: the bag is written where the evaluator runs, and --nodes starts none here')
+    records_bag = not args.no_bag and (nodes is None or 'evaluator' in nodes)
     signal.signal(signal.SIGTERM, _raise_interrupt)
-    summaries, dead, complete, bags, trouble, dropped, intruders = [], [], [], [], [], [], []
+    summaries, runs, bags = [], [], []
     with Progress(args.runs, label=f'launch {args.algorithm}/{args.case}') as bar:
         for run in range(args.runs):
             bag = None
-            if not args.no_bag:
+            if records_bag:
                 bag = Path(args.bag) if args.bag else default_bag_path(scenario.name, args.case, args.algorithm, run)
                 if args.bag and args.runs > 1:
                     bag = bag.with_name(f'{bag.stem}-run{run}{bag.suffix}')
@@ -129,42 +201,49 @@ def main(args):
                 logs = bag.with_name(f'{bag.stem}.logs') if bag is not None else None
                 summary = launch_run(scenario, scenario_path, args.case, args.algorithm, args.seed, run,
                                      steps, warmup, bag, agent_timeout=args.agent_timeout, keep_logs=logs,
-                                     key_file=args.run_key_file)
+                                     key_file=args.run_key_file, nodes=nodes, domain_id=args.domain_id,
+                                     discovery=discovery, startup_timeout=args.startup_timeout)
             except LaunchError as exc:
                 print(f'mtd launch: error: {exc}', file=sys.stderr)
                 return 1
-            summaries.append(metrics.summarize_run(np.array(summary['counts']).reshape(-1, scenario.n_sensors + 1)))
-            dead.append(summary['dead'])
-            complete.append(summary['complete'])
-            trouble.append(trouble_lines(summary))
-            dropped.append(summary.get('dropped', []))
-            intruders.append(summary.get('intruders', []))
             bar.advance()
+            if summary is None:
+                continue
+            summaries.append(metrics.summarize_run(np.array(summary['counts']).reshape(-1, scenario.n_sensors + 1)))
+            runs.append(summary)
+    if not runs:
+        print(f'mtd launch: this host ran {", ".join(nodes)} of {args.runs} run(s); '
+              f'the host with the evaluator prints the result')
+        return 0
     try:
         agg = metrics.aggregate(summaries)
     except ValueError:
         raise no_targets(scenario, args.runs, steps, warmup) from None
+    degraded = [degraded_lines(summary) for summary in runs]
     if args.json:
         out = agg.as_dict()
         out.update(scenario=scenario.name, case=args.case, algorithm=args.algorithm, seed=args.seed,
-                   dead=dead, complete=complete, bags=bags, dropped=dropped, intruders=intruders)
+                   dead=[r['dead'] for r in runs], complete=[r['complete'] for r in runs],
+                   degraded=[r.get('degraded', []) for r in runs], bags=bags,
+                   dropped=[r.get('dropped', []) for r in runs], intruders=[r.get('intruders', []) for r in runs])
         print(json.dumps(out))
-        for run, lines in enumerate(trouble):
-            for line in lines:
+        for run, summary in enumerate(runs):
+            for line in degraded[run] + trouble_lines(summary):
                 print(f'mtd launch: run {run}: {line}', file=sys.stderr)
     else:
         title = (f'{scenario.name} / {args.case} / {args.algorithm} (distributed): '
                  f'{agg.runs} runs x {agg.steps} steps, seed {args.seed}')
         print(histogram_table(agg, title))
-        for run, d in enumerate(dead):
-            if d:
-                print(f'  run {run}: sensors {d} stopped answering and were held stationary')
-        for run, ok in enumerate(complete):
-            if not ok:
-                print(f'  run {run}: the evaluator missed steps; its histogram covers the steps it saw')
-        for run, lines in enumerate(trouble):
-            for line in lines:
+        for run, summary in enumerate(runs):
+            for line in degraded[run]:
+                print(f'  run {run} DEGRADED: {line}')
+            for line in trouble_lines(summary):
                 print(f'  run {run}: {line}')
         for bag in bags:
             print(f'  bag: {bag} (node logs in {Path(bag).stem}.logs/)')
+    if any(degraded) and not args.accept_degraded:
+        bad = [str(run) for run, lines in enumerate(degraded) if lines]
+        print(f'mtd launch: run {", ".join(bad)} degraded: not a whole run (--accept-degraded accepts it)',
+              file=sys.stderr)
+        return 3
     return 0

@@ -3,10 +3,14 @@
 Executables are resolved through the ament index exactly like `ros2 run
 PKG EXE`: the package prefix from AMENT_PREFIX_PATH, then `<prefix>/lib/<PKG>/<EXE>`.
 Each run takes its own ROS_DOMAIN_ID, leased with a lock file, and keeps
-discovery on localhost, so concurrent runs and tests never hear each other.
+discovery on localhost, so concurrent runs and tests never hear each other;
+a run split over hosts names its domain and how its nodes find each other
+(`Discovery`) instead.
 """
 
+import dataclasses
 import fcntl
+import ipaddress
 import os
 import signal
 import subprocess
@@ -107,11 +111,52 @@ class DomainLease:
             self._file = None
 
 
-def isolated_env(domain_id, base=None):
-    """The environment of one run's processes: its domain, localhost discovery, the sourced workspace."""
+@dataclasses.dataclass(frozen=True)
+class Discovery:
+    """How a run's nodes find each other: 'localhost', 'subnet', or Fast DDS discovery servers.
+
+    localhost keeps a run on this machine (the default: concurrent runs and
+    tests never hear each other); subnet finds nodes on the local network by
+    multicast; servers (HOST:PORT, ...) find them through discovery servers,
+    across routers, where multicast does not go.
+    """
+
+    mode: str = 'localhost'
+    servers: tuple = ()
+
+    @classmethod
+    def parse(cls, text):
+        """'localhost', 'subnet' or 'server=HOST:PORT[,HOST:PORT]'; ValueError says what is wrong."""
+        if text in ('localhost', 'subnet'):
+            return cls(text)
+        kind, _, rest = text.partition('=')
+        if kind != 'server' or not rest:
+            raise ValueError(f'{text!r}: expected localhost, subnet or server=HOST:PORT[,HOST:PORT]')
+        servers = []
+        for item in rest.split(','):
+            host, _, port = item.rpartition(':')
+            try:
+                ipaddress.IPv4Address(host)
+                if not 0 < int(port) < 65536:
+                    raise ValueError
+            except ValueError:
+                raise ValueError(f'{item!r}: a discovery server is IPv4ADDRESS:PORT, e.g. 10.0.0.1:11811') from None
+            servers.append(f'{host}:{int(port)}')
+        return cls('server', tuple(servers))
+
+    def env(self):
+        """The variables that select this discovery (the others are removed)."""
+        if self.mode == 'server':
+            return {'ROS_DISCOVERY_SERVER': ';'.join(self.servers), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+        return {'ROS_AUTOMATIC_DISCOVERY_RANGE': self.mode.upper()}
+
+
+def isolated_env(domain_id, base=None, discovery=None):
+    """The environment of one run's processes: its domain, its discovery, the sourced workspace."""
     env = source_workspace(base)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    env.pop('ROS_LOCALHOST_ONLY', None)
+    for var in ('ROS_LOCALHOST_ONLY', 'ROS_DISCOVERY_SERVER', 'ROS_STATIC_PEERS'):
+        env.pop(var, None)
+    env.update(ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1', **(discovery or Discovery()).env())
     return env
 
 

@@ -13,6 +13,7 @@ writer, never recorded or metered. It also watches the graph for writers
 on the lockstep topics beyond the run's own, and names their nodes.
 """
 
+import hashlib
 import json
 import time
 from functools import partial
@@ -43,12 +44,14 @@ class Evaluator(Node):
         bag_path = self.declare_parameter('bag_path', '').value
         self.startup_timeout = self.declare_parameter('startup_timeout', 100.0).value
         self.drain_timeout = self.declare_parameter('drain_timeout', 2.0).value
+        self.world_timeout = self.declare_parameter('world_timeout', 15.0).value
         self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         run_info = {'case': self.declare_parameter('case', 'known').value,
                     'algorithm': self.declare_parameter('algorithm', '').value,
                     'seed': self.declare_parameter('seed', 1).value,
                     'run': self.declare_parameter('run', 0).value}
         self.scenario = load_scenario(scenario_name)
+        self.run_info = run_info
         self.warmup = warmup if warmup >= 0 else self.scenario.warmup
         self.steps = steps or self.scenario.steps
         self.n = self.scenario.n_sensors
@@ -66,7 +69,10 @@ class Evaluator(Node):
         self.shares = bool(REGISTRY[run_info['algorithm']].shares) if run_info['algorithm'] in REGISTRY else True
         self.last_heard = {}
         self.expected_writers = self.run_writers()
+        self.graph_watched = -1.0
         self.end = None
+        self.aborted = None
+        self.heard_world = None
         self.over_since = None       # when the run was over: its last step evaluated or the end event heard
         self.started = time.monotonic()
         self.finished = Future()
@@ -85,6 +91,9 @@ class Evaluator(Node):
             self.join_when_ready()
         self.watch_graph()
         self.finish_when_drained()
+        if (not self.finished.done() and self.heard_world is not None
+                and time.monotonic() - self.heard_world > self.world_timeout and self.over_since is None):
+            self.stop_early(f'no word from the world for {self.world_timeout:g} s')
 
     def run_writers(self):
         """How many writers each sealed topic has in a whole run: the world, the agents, this node."""
@@ -95,7 +104,11 @@ class Evaluator(Node):
         return writers
 
     def watch_graph(self):
-        """Name every node writing a lockstep topic that has more writers than the run has."""
+        """Once a second, name every node writing a lockstep topic that has more writers than the run has."""
+        now = time.monotonic()
+        if now - self.graph_watched < 1.0:
+            return
+        self.graph_watched = now
         for topic, expected in self.expected_writers.items():
             writers = self.get_publishers_info_by_topic(topic)
             if len(writers) > expected:
@@ -135,11 +148,14 @@ class Evaluator(Node):
         try:
             if topic == topics.EVENTS:
                 text = self.key.open_event(deserialize_message(data, String).data)
+                self.heard_world = time.monotonic()
                 self.on_event(String(data=text))
                 self.record(topic, serialize_message(String(data=text)))
                 return
             expected = auth.WORLD if sensor is None else auth.sensor_name(sensor)
             claimed, inner = self.key.open(data, topic, sender=None if topic == topics.PEERS else expected)
+            if claimed == auth.WORLD:
+                self.heard_world = time.monotonic()
             self.take(topic, claimed, inner)
         except auth.SealError as exc:
             self.dropped.add(topic, exc.sender, exc.kind, str(exc))
@@ -218,10 +234,34 @@ class Evaluator(Node):
     def on_event(self, msg):
         event = convert.decode_event(msg)
         self.events.append(event)
-        if event['event'] == 'end' and not self.finished.done():
+        if self.finished.done():
+            return
+        if event['event'] == 'start':
+            self.check_run(event.get('run'))
+        if event['event'] == 'abort':
+            self.stop_early(f'the world aborted the run: {event.get("reason", "no reason given")}')
+        if event['event'] == 'end':
             self.end = event
             self.over_since = self.over_since or time.monotonic()
             self.finish_when_drained()
+
+    def check_run(self, run):
+        """Stop, with a summary saying so, if the world announces a run this evaluator's parameters do not describe."""
+        if not isinstance(run, dict):
+            return
+        mine = {'scenario': hashlib.sha256(self.scenario.text.encode()).hexdigest()[:16], 'case': self.run_info['case'],
+                'seed': self.run_info['seed'], 'run': self.run_info['run'], 'steps': self.steps, 'warmup': self.warmup}
+        if run.get('algorithm'):
+            mine['algorithm'] = self.run_info['algorithm']
+        differ = [f'{key} {mine[key]!r} here, {run.get(key)!r} in the world' for key in mine if run.get(key) != mine[key]]
+        if differ:
+            self.stop_early(f'the evaluator\'s parameters disagree with the run: {"; ".join(differ)}')
+
+    def stop_early(self, reason):
+        """End with a summary that says why the run has no whole result; the launcher reports it."""
+        self.get_logger().error(reason)
+        self.aborted = reason
+        self.finish()
 
     def finish_when_drained(self):
         """Finish once every live agent's last command (and peer message) is in, or after a grace period.
@@ -240,6 +280,16 @@ class Evaluator(Node):
         drained = all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
         if (drained and self.end is not None) or time.monotonic() - self.over_since > self.drain_timeout:
             self.finish()
+
+    def degraded(self):
+        """Each sensor the run lost: from which step and why (the world's timeout events)."""
+        out = {}
+        for e in self.events:
+            if e['event'] == 'timeout' and 'sensor' in e and e['sensor'] not in out:
+                out[e['sensor']] = {'sensor': e['sensor'], 'step': e.get('step'), 'reason': str(e.get('reason', ''))}
+        for sensor in (self.end or {}).get('dead', []):
+            out.setdefault(sensor, {'sensor': sensor, 'step': None, 'reason': 'dead at the end of the run'})
+        return [out[s] for s in sorted(out)]
 
     def dropped_rows(self):
         """What this node dropped, and what the world did on the topic only it reads (the histogram)."""
@@ -261,6 +311,8 @@ class Evaluator(Node):
             'complete': len(measured) == self.steps,
             'events': self.events,
             'dead': sorted(self.dead()),
+            'degraded': self.degraded(),
+            'aborted': self.aborted,
             'dropped': self.dropped_rows(),
             'intruders': [{'topic': t, 'writers': w, 'expected': self.expected_writers[t]}
                           for t, w in sorted(self.intruders.items())],
@@ -269,7 +321,9 @@ class Evaluator(Node):
         }
         if self.recorder is not None:
             self.recorder.add_metadata('mtd_summary', {'complete': summary['complete'], 'dead': summary['dead'],
-                                                       'steps': len(measured)})
+                                                       'steps': len(measured),
+                                                       'degraded': json.dumps(summary['degraded']),
+                                                       'aborted': summary['aborted'] or ''})
             self.recorder.add_metadata('mtd_trouble', {'dropped': json.dumps(summary['dropped']),
                                                        'intruders': json.dumps(summary['intruders'])})
         if self.summary_path:

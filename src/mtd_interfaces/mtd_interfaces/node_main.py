@@ -7,7 +7,9 @@ stderr and exit 2; a node whose run went on without it (its `finished`
 future holds a message) says so and exits 1.
 """
 
+import os
 import sys
+from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -16,9 +18,19 @@ from mtd_core.scenario import ScenarioError
 
 from .auth import RunKeyError
 
+#: Fast repair of lost samples (fastdds_lockstep.xml says why); a user's own profile file wins.
+FASTDDS_PROFILE = Path(__file__).with_name('fastdds_lockstep.xml')
+
+
+def use_lockstep_profile(environ=os.environ):
+    """Point Fast DDS (2.x reads FASTRTPS_, 3.x FASTDDS_DEFAULT_PROFILES_FILE) at mtd's profile, unless one is set."""
+    if not (environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') or environ.get('FASTDDS_DEFAULT_PROFILES_FILE')):
+        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+
 
 def run_node(node_class, name, args=None, wrap_up=None):
     """Build `node_class()`, spin it until its `finished` future is done, then `wrap_up(node)`."""
+    use_lockstep_profile()
     rclpy.init(args=args)
     node = None
     try:

@@ -11,9 +11,15 @@ Everything it reads must carry the run key's seal from the sender its topic
 allows (`auth`), and belong to a step it has not decided yet: a stranger's
 message, or a replay of an old one, is dropped and never replaces the step
 the agent is deciding.
+
+It stops, saying why, when the world declares it dead, aborts the run,
+announces a run its own parameters disagree with, or goes silent for
+`world_timeout` seconds (the first contact may take FIRST_CONTACT_S, the
+world's own wait for the agents and more).
 """
 
 import dataclasses
+import hashlib
 import time
 from functools import partial
 
@@ -33,6 +39,9 @@ from mtd_core.scenario import ScenarioError, load_scenario
 from mtd_interfaces import auth, convert, topics
 from mtd_interfaces.node_main import run_node
 
+#: How long an agent waits for the world's first message: the world waits up to 120 s for its agents.
+FIRST_CONTACT_S = 180.0
+
 
 class SensorAgent(Node):
 
@@ -44,6 +53,7 @@ class SensorAgent(Node):
         self.seed = self.declare_parameter('seed', 1).value
         self.run = self.declare_parameter('run', 0).value
         self.peer_timeout = self.declare_parameter('peer_timeout', 5.0).value
+        self.world_timeout = self.declare_parameter('world_timeout', 15.0).value
         self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         if self.algorithm_name not in REGISTRY:
             raise ScenarioError(f'parameter algorithm: unknown {self.algorithm_name!r} '
@@ -57,6 +67,9 @@ class SensorAgent(Node):
         self.pending = None
         self.pending_since = None
         self.decided = -1
+        self.heard_world = None
+        self.started = time.monotonic()
+        self.forged_world = 0
         self.inbox = {}
         self.name = auth.sensor_name(self.sensor_id)
         self.dropped = auth.DropCounter(self.get_logger())
@@ -95,10 +108,18 @@ class SensorAgent(Node):
     def open(self, data, topic, sender=auth.WORLD):
         """(sender, the bytes as sealed) by `sender` (None: any, for the caller to check); SealError is counted."""
         try:
-            return self.key.open(data, topic, sender=sender)
+            opened = self.key.open(data, topic, sender=sender)
         except auth.SealError as exc:
             self.dropped.add(topic, exc.sender, exc.kind, str(exc))
+            if exc.sender == auth.WORLD and exc.kind == auth.BAD_SEAL and self.heard_world is None:
+                self.forged_world += 1
+                if self.forged_world == 20:
+                    self.get_logger().error("20 messages claim to be the world's and none verifies under this "
+                                            "node's key: is run_key_file the run's key file?")
             raise
+        if opened[0] == auth.WORLD:
+            self.heard_world = time.monotonic()
+        return opened
 
     def on_observation(self, data):
         topic = topics.observation_topic(self.sensor_id)
@@ -148,13 +169,38 @@ class SensorAgent(Node):
         except convert.MessageError as exc:
             self.dropped.add(topics.EVENTS, auth.WORLD, auth.MALFORMED, str(exc))
             return
+        self.heard_world = time.monotonic()
+        if self.finished.done():
+            return
+        if event['event'] == 'start':
+            self.check_run(event.get('run'))
+        if event['event'] == 'abort':
+            self.finished.set_result(f'the world aborted the run: {event.get("reason", "no reason given")}')
         if event['event'] == 'timeout' and event.get('sensor') == self.sensor_id and not self.finished.done():
             self.finished.set_result(f'the world declared sensor {self.sensor_id} dead at step {event.get("step")} '
                                      f'({event.get("reason", "no reason given")}): stopping')
         if event['event'] == 'end' and not self.finished.done():
             self.finished.set_result(True)
 
+    def check_run(self, run):
+        """Stop if the run the world announces is not the one this agent's parameters describe."""
+        if not isinstance(run, dict):
+            return
+        mine = {'scenario': hashlib.sha256(self.scenario.text.encode()).hexdigest()[:16], 'seed': self.seed,
+                'run': self.run, 'algorithm': self.algorithm_name}
+        unnamed = {'algorithm': ''}           # a world started without `algorithm` does not announce it
+        differ = [f'{key} {mine[key]!r} here, {run.get(key)!r} in the world' for key in mine
+                  if run.get(key) != mine[key] and run.get(key) != unnamed.get(key, mine[key])]
+        if differ:
+            self.finished.set_result(f'this agent\'s parameters disagree with the run: {"; ".join(differ)}')
+
     def on_timer(self):
+        if not self.finished.done():
+            since = self.heard_world if self.heard_world is not None else self.started
+            limit = self.world_timeout if self.heard_world is not None else max(self.world_timeout, FIRST_CONTACT_S)
+            if time.monotonic() - since > limit:
+                self.finished.set_result(f'no word from the world for {limit:g} s: stopping')
+                return
         if self.pending is not None and time.monotonic() - self.pending_since > self.peer_timeout:
             step = self.pending[0]
             have = set(self.inbox.get(step - 1, {}))

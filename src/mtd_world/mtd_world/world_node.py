@@ -4,7 +4,10 @@ Step t: publish /clock, the ground truth, every sensor's observation and
 the views; wait until every live agent has sent its command for t and the
 evaluator has evaluated step t - 1 (it works in parallel with the agents);
 advance. An agent silent for `agent_timeout`
-seconds is reported on /mtd/events and is stationary from then on.
+seconds is reported on /mtd/events and is stationary from then on; one
+that answers later is told again that it is out, and is not re-admitted
+(its state is a step behind for good). A run that no agent joins does not
+start: the world says what is missing and exits 1.
 
 Every lockstep message is sealed under the run key (`auth`); a command or
 histogram whose seal does not verify, from a sender the topic does not
@@ -12,6 +15,8 @@ allow, or for a step other than the one being decided, is dropped and
 counted, and the counts travel in the end event.
 """
 
+import hashlib
+import os
 import time
 from functools import partial
 
@@ -39,6 +44,7 @@ class WorldNode(Node):
         super().__init__('mtd_world')
         scenario_name = self.declare_parameter('scenario', 'standard').value
         case = self.declare_parameter('case', 'known').value
+        algorithm = self.declare_parameter('algorithm', '').value
         seed = self.declare_parameter('seed', 1).value
         run = self.declare_parameter('run', 0).value
         steps = self.declare_parameter('steps', 0).value
@@ -79,6 +85,8 @@ class WorldNode(Node):
         self.sealed = {topics.TARGETS, *(topics.observation_topic(i) for i in range(n))}
         self.dropped = auth.DropCounter(self.get_logger())
 
+        self.description = run_description(self.scenario, case, algorithm, seed, run, self.total_steps - warmup, warmup)
+        self.told_out = {}
         self.live = set(range(n))
         self.answered_last = ()
         self.commands = {}
@@ -113,6 +121,11 @@ class WorldNode(Node):
         waited = time.monotonic() - self.started_at
         if missing and waited < self.startup_timeout:
             return
+        if len(missing) == len(self.live):
+            reason = f'no agent joined within {self.startup_timeout:g} s: {nobody_joined_hint()}'
+            self.report('abort', reason=reason)
+            self.finished.set_result(reason)
+            return
         if self.wait_for_evaluator and not evaluator:
             self.get_logger().warning('waiting for the evaluator (wait_for_evaluator:=false runs without one)',
                                       throttle_duration_sec=10.0, skip_first=True)
@@ -122,7 +135,7 @@ class WorldNode(Node):
             self.live.discard(i)
         self.evaluator_live = evaluator and self.wait_for_evaluator
         self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live),
-                    evaluator=self.evaluator_live)
+                    evaluator=self.evaluator_live, run=self.description)
         self.stepping_since = time.monotonic()
         self.publish_step()
 
@@ -143,6 +156,8 @@ class WorldNode(Node):
         except convert.MessageError as exc:
             self.dropped.add(topic, sender, auth.MALFORMED, str(exc))
             return
+        if sensor_id not in self.live and self.step_started is not None:
+            self.tell_out(sensor_id)
         if step != self.world.step_index or sensor_id not in self.live or sensor_id in self.commands:
             self.dropped.add(topic, sender, auth.STALE, f'a command for step {step} while deciding {self.world.step_index}')
             return
@@ -164,6 +179,14 @@ class WorldNode(Node):
             return
         self.evaluated = step
         self.try_advance()
+
+    def tell_out(self, sensor_id):
+        """An agent declared dead that still answers (back after a cut) hears so again, once a second."""
+        now = time.monotonic()
+        if now - self.told_out.get(sensor_id, -1.0) >= 1.0:
+            self.told_out[sensor_id] = now
+            self.report('timeout', sensor=sensor_id, step=self.world.step_index,
+                        reason='declared dead earlier, not re-admitted: its state is steps behind the run')
 
     def evaluator_behind(self):
         """The evaluator may lag one step (it works while the agents do), never more; the last step it must finish."""
@@ -219,6 +242,22 @@ class WorldNode(Node):
         msg = convert.event_msg(event, **fields)
         msg.data = self.key.seal_event(msg.data)
         self.events_pub.publish(msg)
+
+
+def run_description(scenario, case, algorithm, seed, run, steps, warmup):
+    """What every node of a run must agree on, as the start event announces it; the scenario by its digest."""
+    digest = hashlib.sha256(scenario.text.encode()).hexdigest()[:16]
+    return {'scenario': digest, 'case': case, 'algorithm': algorithm, 'seed': seed, 'run': run, 'steps': steps,
+            'warmup': warmup}
+
+
+def nobody_joined_hint():
+    """The likely cause of an empty graph, from this node's own environment."""
+    if os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').upper() == 'LOCALHOST' and not os.environ.get(
+            'ROS_DISCOVERY_SERVER'):
+        return ('discovery is ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, which finds no node on another host '
+                '(mtd launch --discovery subnet, or a discovery server); else check ROS_DOMAIN_ID and that the agents run')
+    return 'check that the agents run, with the same ROS_DOMAIN_ID and discovery settings as this world'
 
 
 def main(args=None):

@@ -1,0 +1,28 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  mtd's default Fast DDS profile: reliable writers and readers that repair a
+  lost sample within tens of milliseconds instead of seconds.
+
+  Fast DDS 2.14's defaults send a heartbeat every 3 s, so one lost sample of
+  the lockstep waits up to 3 s for its repair; at 10 % packet loss that
+  declared healthy agents dead at a 5 s agent timeout. A 50 ms heartbeat
+  costs a few small packets per writer and second. mtd_interfaces.node_main
+  points FASTRTPS_DEFAULT_PROFILES_FILE here unless the user set it.
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="mtd_lockstep_writer" is_default_profile="true">
+      <times>
+        <initialHeartbeatDelay><sec>0</sec><nanosec>10000000</nanosec></initialHeartbeatDelay>
+        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+        <nackResponseDelay><sec>0</sec><nanosec>5000000</nanosec></nackResponseDelay>
+      </times>
+    </data_writer>
+    <data_reader profile_name="mtd_lockstep_reader" is_default_profile="true">
+      <times>
+        <initialAcknackDelay><sec>0</sec><nanosec>5000000</nanosec></initialAcknackDelay>
+        <heartbeatResponseDelay><sec>0</sec><nanosec>5000000</nanosec></heartbeatResponseDelay>
+      </times>
+    </data_reader>
+  </profiles>
+</dds>
