@@ -59,14 +59,29 @@ def _whole_number(text, low, kind, high=None):
     return value
 
 
-def _domain_id(text):
+def _ipv4(text):
+    import ipaddress
     try:
-        value = int(text)
+        return str(ipaddress.IPv4Address(text))
     except ValueError:
-        value = -1
-    if not 0 <= value <= 232:
-        raise argparse.ArgumentTypeError(f'a ROS domain id is a whole number in 0 .. 232, got {text[:30]!r}')
-    return value
+        raise argparse.ArgumentTypeError(f'not an IPv4 address: {text[:40]!r}') from None
+
+
+def _bounded_int(low, high, what):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f'{what} is a whole number in {low} .. {high}, got {text[:30]!r}')
+        return value
+    return parse
+
+
+_port = _bounded_int(1, 65535, 'a UDP port')
+_server_id = _bounded_int(0, 255, 'a discovery server id')
+_domain_id = _bounded_int(0, 232, 'a ROS domain id')
 
 
 def _key_file(text):
@@ -205,6 +220,14 @@ def build_parser():
                    help='the run key (any file of 16 or more random bytes, e.g. head -c 32 /dev/urandom > run.key); '
                         'default: a fresh key for each run')
     p.set_defaults(func=launch.main)
+
+    from . import discovery
+    p = sub.add_parser('discovery-server', help='run the Fast DDS discovery server a run across routers finds itself by')
+    p.add_argument('--listen', type=_ipv4, required=True, metavar='ADDR', help='the IPv4 address to listen on')
+    p.add_argument('--port', type=_port, default=11811, help='UDP port (default: %(default)s)')
+    p.add_argument('--server-id', type=_server_id, default=0,
+                   help='its position in ROS_DISCOVERY_SERVER when there are several (default: 0)')
+    p.set_defaults(func=discovery.main)
 
     p = sub.add_parser('ceiling', help='the fraction of targets the best static placement of the sensors sees')
     p.add_argument('--scenario', default='standard', help='bundled scenario name or a YAML path')

@@ -49,7 +49,8 @@ def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
     unnoticed. An agent waits for a silent peer half as long as the world
     waits for an agent, so a dead agent never takes its waiting peers down
     with it; agents and evaluator give up on a world silent for three
-    agent timeouts.
+    agent timeouts. The evaluator joins the lockstep without a missing agent
+    when the world gives up on it, not later.
     """
     common = {'scenario': scenario_path, 'seed': seed, 'run': run, 'use_sim_time': True,
               'run_key_file': str(key_path)}
@@ -58,7 +59,8 @@ def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
              'agent_timeout': agent_timeout, 'startup_timeout': startup_timeout}
     world['use_sim_time'] = False
     evaluator = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
-                 'summary_path': str(summary_path), 'bag_path': str(bag_path or ''), 'world_timeout': world_timeout}
+                 'summary_path': str(summary_path), 'bag_path': str(bag_path or ''), 'world_timeout': world_timeout,
+                 'startup_timeout': startup_timeout}
     out = [('world', 'mtd_world', 'world', 'mtd_world', world),
            ('evaluator', 'mtd_evaluator', 'evaluator', 'mtd_evaluator', evaluator)]
     for i in range(n_sensors):

@@ -8,6 +8,7 @@ a run split over hosts names its domain and how its nodes find each other
 (`Discovery`) instead.
 """
 
+import ctypes
 import dataclasses
 import fcntl
 import ipaddress
@@ -171,8 +172,16 @@ def ros_args(node_name, params):
     return args
 
 
+def die_with_parent():
+    """In a child, before exec: get SIGKILL when the parent dies, however it dies (a launcher killed with -9)."""
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+PR_SET_PDEATHSIG = 1
+
+
 class ProcessGroup:
-    """Child processes, each in its own session, stopped together however the run ends."""
+    """Child processes, each in its own session, stopped together however the run ends, the launcher's death included."""
 
     def __init__(self, env, log_dir):
         self.env = env
@@ -183,7 +192,7 @@ class ProcessGroup:
     def start(self, name, command):
         log = open(self.log_dir / f'{name}.log', 'wb')
         proc = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+                                stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=die_with_parent)
         log.close()
         self.children[name] = proc
         return proc

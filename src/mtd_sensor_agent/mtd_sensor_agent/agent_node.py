@@ -117,7 +117,7 @@ class SensorAgent(Node):
                     self.get_logger().error("20 messages claim to be the world's and none verifies under this "
                                             "node's key: is run_key_file the run's key file?")
             raise
-        if opened[0] == auth.WORLD:
+        if topic != topics.OBSTACLES:          # the map comes long before the first step: not a sign of life
             self.heard_world = time.monotonic()
         return opened
 

@@ -131,7 +131,7 @@ class WorldNode(Node):
                                       throttle_duration_sec=10.0, skip_first=True)
             return
         for i in missing:
-            self.report('timeout', sensor=i, step=0, reason='never joined')
+            self.report('timeout', sensor=i, step=self.world.step_index, reason='never joined')
             self.live.discard(i)
         self.evaluator_live = evaluator and self.wait_for_evaluator
         self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live),
