@@ -116,8 +116,9 @@ def test_agents_whose_parameters_disagree_with_the_world_say_so_and_stop(tmp_pat
 
 def test_agents_stop_on_their_own_when_their_world_goes_silent(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
-    head = _launch('--nodes', 'world,evaluator', '--agent-timeout', '2.0', key=key, domain=domain)
-    agents = _launch('--nodes', 'agent:0-4', '--agent-timeout', '2.0', key=key, domain=domain)
+    long_run = ['--steps', '5000', '--agent-timeout', '2.0']        # the last --steps wins
+    head = _launch('--nodes', 'world,evaluator', *long_run, key=key, domain=domain)
+    agents = _launch('--nodes', 'agent:0-4', *long_run, key=key, domain=domain)
     time.sleep(12)      # the run is under way; its world and evaluator die with their launcher
     os.killpg(head.pid, signal.SIGKILL)
     head.communicate()

@@ -154,7 +154,7 @@ class Evaluator(Node):
                 return
             expected = auth.WORLD if sensor is None else auth.sensor_name(sensor)
             claimed, inner = self.key.open(data, topic, sender=None if topic == topics.PEERS else expected)
-            if claimed == auth.WORLD:
+            if claimed == auth.WORLD and topic != topics.OBSTACLES:   # the map is latched: no sign of life
                 self.heard_world = time.monotonic()
             self.take(topic, claimed, inner)
         except auth.SealError as exc:
