@@ -10,7 +10,7 @@ PKG_FILES := $(wildcard src/*/package.xml src/*/setup.py src/*/setup.cfg)
 
 .PHONY: setup run test lint bench experiments clean
 
-setup: $(STAMPS)/mtd $(STAMPS)/colcon
+setup: $(STAMPS)/mtd $(STAMPS)/colcon $(STAMPS)/iproute2
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,21 @@ $(STAMPS)/colcon: $(PKG_FILES) $(STAMPS)/deps
 	cd ros2_ws && AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) ../$(BIN)/colcon --log-base log build \
 		--symlink-install > log-colcon.txt 2>&1 || { cat log-colcon.txt; exit 1; }
 	@touch $@
+
+# tests/test_netns.py makes hosts out of network namespaces with ip and tc (iproute2) and unshare (util-linux).
+# As root (CI on a clean machine) iproute2 is installed if ip or tc is missing; anyone else gets a note and
+# those tests skip. The stamp is made only once both are there, so a machine without them is asked again.
+$(STAMPS)/iproute2: | $(BIN)/python
+	@if ! command -v ip >/dev/null || ! command -v tc >/dev/null; then \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+			echo 'installing iproute2 (ip, tc) for tests/test_netns.py'; \
+			DEBIAN_FRONTEND=noninteractive apt-get -qq update && \
+			DEBIAN_FRONTEND=noninteractive apt-get -qq install -y --no-install-recommends iproute2 >/dev/null; \
+		else \
+			echo 'no ip or tc (package iproute2) and no root apt-get to install it: tests/test_netns.py will skip'; \
+		fi; \
+	fi
+	@if command -v ip >/dev/null && command -v tc >/dev/null; then mkdir -p $(STAMPS) && touch $@; fi
 
 run: setup
 	$(BIN)/mtd launch --scenario standard --case unknown --algorithm sj --steps 1000 --seed 1
