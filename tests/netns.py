@@ -12,8 +12,9 @@ tmpfs there, and every command joins it (nsenter), so processes on one host shar
 processes on two hosts cannot, and Fast DDS between hosts has to go over UDP.
 
 Namespaces are named `mtdt<pid>-<n>-<host>`. The context manager kills every process of its hosts
-and deletes its namespaces however the test ends; each process also gets SIGKILL if the process
-that started it dies, and `sweep_stale()` deletes what a killed run (its pid gone) left behind.
+and deletes its namespaces however the test ends (a failure, Ctrl-C, SIGTERM: in the main thread it
+turns SIGTERM into KeyboardInterrupt while it is open); each process also gets SIGKILL if the process that
+started it dies, and `sweep_stale()` deletes what a SIGKILLed run (its pid gone) left behind.
 Needs root, iproute2 (ip, tc) and util-linux (unshare, nsenter).
 """
 
@@ -26,6 +27,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -110,6 +112,11 @@ def _delete_namespace(name):
 def _die_with_parent():
     """preexec_fn: SIGKILL when the starting thread dies, so a killed test run leaves no process behind."""
     _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+def _interrupt_on_sigterm(signum, frame):
+    """KeyboardInterrupt, not SystemExit: pytest stops the session on it, after its teardowns."""
+    raise KeyboardInterrupt(f'signal {signum}')
 
 
 def _ip(*args):
@@ -318,6 +325,7 @@ class Network:
         self.hosts, self.subnets, self.router, self.switches = [], [], None, []
         self.processes = []
         self._namespaces = []
+        self._saved_sigterm = None
 
     @property
     def routed(self):
@@ -325,6 +333,9 @@ class Network:
 
     def __enter__(self):
         sweep_stale()
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            # A CI timeout sends SIGTERM, which would end Python without unwinding this `with`.
+            self._saved_sigterm = signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
         try:
             self._build()
         except BaseException:
@@ -395,3 +406,6 @@ class Network:
         for ns in self._namespaces:
             _delete_namespace(ns)
         self._namespaces = []
+        if self._saved_sigterm is not None:
+            signal.signal(signal.SIGTERM, self._saved_sigterm)
+            self._saved_sigterm = None
