@@ -25,7 +25,7 @@ def test_every_sub_command_the_readme_shows_exists():
     parser = build_parser()
     commands = set(parser._subparsers._group_actions[0].choices)
     blocks = '\n'.join(re.findall(r'```bash\n(.*?)```', README, re.S))
-    shown = set(re.findall(r'^mtd (\w+)', blocks, re.M))
+    shown = set(re.findall(r'^mtd ([\w-]+)', blocks, re.M))
     assert shown and shown <= commands, shown - commands
 
 

@@ -14,8 +14,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Lockstep traffic: nothing may be lost, and a message sent just before its
-#: reader was matched is still delivered (transient local, a few steps deep).
-LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: reader was matched is still delivered (transient local). 100 deep, not 10:
+#: a reliable keep-last writer drops what a slow reader has not acknowledged
+#: once its history is full, and the evaluator (the busiest reader, which
+#: meters every message) lagging 10 samples behind one writer lost a few.
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: What the lockstep readers keep: everything. A reader that keeps only the
 #: last N lets a stranger's flood push a real message out before it is taken
