@@ -127,3 +127,14 @@ def test_agents_stop_on_their_own_when_their_world_goes_silent(tmp_path, domain)
     assert agents.returncode == 1 and len(_lines(agents_err)) == 1, agents_err
     assert 'no word from the world for 6 s' in agents_err
     assert time.monotonic() - started < 30
+
+
+def test_a_part_with_another_key_is_refused_and_the_refusal_is_reported(tmp_path, domain):
+    key, other = auth.write_key_file(tmp_path / 'run.key'), auth.write_key_file(tmp_path / 'other.key')
+    head = _launch('--nodes', 'world,evaluator', '--startup-timeout', '20', key=key, domain=domain)
+    agents = _launch('--nodes', 'agent:0-4', key=other, domain=domain)
+    out, err = head.communicate(timeout=300)
+    os.killpg(agents.pid, signal.SIGINT)
+    agents.communicate(timeout=60)
+    assert head.returncode == 1 and len(_lines(err)) == 1, err
+    assert 'read the obstacle map but never joined' in err and 'key file' in err

@@ -113,9 +113,9 @@ class SensorAgent(Node):
             self.dropped.add(topic, exc.sender, exc.kind, str(exc))
             if exc.sender == auth.WORLD and exc.kind == auth.BAD_SEAL and self.heard_world is None:
                 self.forged_world += 1
-                if self.forged_world == 20:
-                    self.get_logger().error("20 messages claim to be the world's and none verifies under this "
-                                            "node's key: is run_key_file the run's key file?")
+                if self.forged_world in (1, 20):
+                    self.get_logger().error(f"{self.forged_world} message(s) claim to be the world's and none "
+                                            "verifies under this node's key: is run_key_file the run's key file?")
             raise
         if topic != topics.OBSTACLES:          # the map comes long before the first step: not a sign of life
             self.heard_world = time.monotonic()

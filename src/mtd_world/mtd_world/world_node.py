@@ -122,7 +122,8 @@ class WorldNode(Node):
         if missing and waited < self.startup_timeout:
             return
         if len(missing) == len(self.live):
-            reason = f'no agent joined within {self.startup_timeout:g} s: {nobody_joined_hint()}'
+            readers = self.obstacles_pub.get_subscription_count() - (1 if evaluator else 0)
+            reason = f'no agent joined within {self.startup_timeout:g} s: {nobody_joined_hint(readers)}'
             self.report('abort', reason=reason)
             self.finished.set_result(reason)
             return
@@ -251,8 +252,15 @@ def run_description(scenario, case, algorithm, seed, run, steps, warmup):
             'warmup': warmup}
 
 
-def nobody_joined_hint():
-    """The likely cause of an empty graph, from this node's own environment."""
+def nobody_joined_hint(map_readers):
+    """The likely cause of an empty graph, from what reads the map and this node's own environment.
+
+    An agent reads the obstacle map first and joins only once the map's seal
+    verifies; readers of the map that never join hold another run key.
+    """
+    if map_readers > 0:
+        return (f"{map_readers} node(s) read the obstacle map but never joined: do they hold this run's key file "
+                '(run_key_file, --run-key-file)?')
     if os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').upper() == 'LOCALHOST' and not os.environ.get(
             'ROS_DISCOVERY_SERVER'):
         return ('discovery is ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, which finds no node on another host '
