@@ -92,6 +92,10 @@ def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every
     assert [d['sensor'] for d in lost] == [3, 4] and lost[0]['step'] == lost[1]['step'] > WARMUP, lost
     assert all('no command within 2.0 s' in d['reason'] for d in lost)
     assert b_code == 0, b_err
+    # The healthy agents' traffic is metered exactly: one peer message and one command a step each.
+    metered = {(row['class'], row['sender']): row['messages'] for row in result['bandwidth'][0]}
+    for sensor in range(3):
+        assert metered[('agent-to-agent', sensor)] == metered[('agent-to-world', sensor)] == 2000, metered
     assert c_code == 1 and ('no word from the world' in c_err or 'declared sensor' in c_err), c_err
 
 

@@ -138,3 +138,27 @@ def test_a_part_with_another_key_is_refused_and_the_refusal_is_reported(tmp_path
     agents.communicate(timeout=60)
     assert head.returncode == 1 and len(_lines(err)) == 1, err
     assert 'read the obstacle map but never joined' in err and 'key file' in err
+
+
+def _fast_discovery_servers(port):
+    out = subprocess.run(['pgrep', '-f', f'fast-discovery-server .*-p {port}'], capture_output=True, text=True).stdout
+    return out.split()
+
+
+@pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_the_discovery_server_stops_with_mtd_however_mtd_is_stopped(stop):
+    port = 20000 + os.getpid() % 10000
+    proc = subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'discovery-server', '--listen', '127.0.0.1',
+                             '--port', str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert 'server 0 on 127.0.0.1' in proc.stdout.readline()
+    deadline = time.monotonic() + 10
+    while not _fast_discovery_servers(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _fast_discovery_servers(port)
+    proc.send_signal(stop)
+    proc.communicate(timeout=30)
+    assert proc.returncode == (0 if stop != signal.SIGKILL else -signal.SIGKILL)
+    deadline = time.monotonic() + 5
+    while _fast_discovery_servers(port) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _fast_discovery_servers(port)

@@ -228,7 +228,8 @@ def main(args):
                    dead=[r['dead'] for r in runs], complete=[r['complete'] for r in runs],
                    degraded=[r.get('degraded', []) for r in runs], bags=bags,
                    dropped=[r.get('dropped', []) for r in runs], intruders=[r.get('intruders', []) for r in runs],
-                   wall_s=[next((e.get('wall_s') for e in r['events'] if e.get('event') == 'end'), None) for r in runs])
+                   wall_s=[next((e.get('wall_s') for e in r['events'] if e.get('event') == 'end'), None) for r in runs],
+                   bandwidth=[r['bandwidth'] for r in runs])
         print(json.dumps(out))
         for run, summary in enumerate(runs):
             for line in degraded[run] + trouble_lines(summary):
