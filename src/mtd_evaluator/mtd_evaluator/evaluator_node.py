@@ -79,7 +79,7 @@ class Evaluator(Node):
         # A watchdog in wall time: on sim time it would wait for /clock, which waits for this node.
         self.timer = self.create_timer(0.1, self.on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.histogram_pub = None
-        self.graph = [g for g in topics.graph(self.n, readers=True) if g[0] != topics.HISTOGRAM]
+        self.graph = [g for g in topics.graph(self.n, readers=True) if g[0] not in (topics.HISTOGRAM, topics.JOIN)]
         sensor_of = {topics.command_topic(i): i for i in range(self.n)}
         self.subs = [self.create_subscription(topics.message_class(msg_type), topic,
                                               partial(self.on_raw, topic, sensor_of.get(topic)),
@@ -101,6 +101,7 @@ class Evaluator(Node):
         for i in range(self.n):
             writers[topics.observation_topic(i)] = writers[topics.command_topic(i)] = 1
         writers[topics.PEERS] = self.n if self.shares else 0
+        writers[topics.JOIN] = self.n
         return writers
 
     def watch_graph(self):

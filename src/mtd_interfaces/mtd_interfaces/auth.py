@@ -158,25 +158,32 @@ class RunKey:
             raise SealError(BAD_SEAL, f'claims {claimed}, but its seal does not verify under the run key', claimed)
         return claimed, inner
 
-    def seal_event(self, text, sender='world'):
-        """A JSON event text with one more member, "seal", last."""
+    def seal_event(self, text, sender='world', topic=topics.EVENTS):
+        """A JSON object's text with one more member, "seal", last."""
         if not text.endswith('}'):
             raise ValueError('an event is a JSON object')
-        tag = _tag(self._key, topics.EVENTS, sender, text.encode())
+        tag = _tag(self._key, topic, sender, text.encode())
         return f'{text[:-1]}, "seal": "{sender}#{tag}"}}'
 
-    def open_event(self, text, sender='world'):
-        """The JSON text as sealed; SealError if the seal is missing, forged or not `sender`'s."""
+    def open_event(self, text, sender='world', topic=topics.EVENTS):
+        """The JSON text as sealed; SealError if the seal is missing, forged or not `sender`'s (None: anyone's).
+
+        With sender None, the claimed sender is the caller's to check: `open_event_from`.
+        """
+        return self.open_event_from(text, sender, topic)[1]
+
+    def open_event_from(self, text, sender=None, topic=topics.EVENTS):
+        """(claimed sender, JSON text as sealed) of a sealed JSON object."""
         match = _EVENT_SEAL.search(text)
         if not match:
             raise SealError(BAD_SEAL, 'carries no seal')
         claimed, tag = match.groups()
-        if claimed != sender:
+        if sender is not None and claimed != sender:
             raise SealError(WRONG_SENDER, f'sealed by {claimed}, not {sender}', claimed)
         inner = text[:match.start()] + '}'
-        if not hmac.compare_digest(tag, _tag(self._key, topics.EVENTS, claimed, inner.encode())):
+        if not hmac.compare_digest(tag, _tag(self._key, topic, claimed, inner.encode())):
             raise SealError(BAD_SEAL, f'claims {claimed}, but its seal does not verify under the run key', claimed)
-        return inner
+        return claimed, inner
 
 
 class DropCounter:

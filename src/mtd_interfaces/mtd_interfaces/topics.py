@@ -55,6 +55,7 @@ MARKERS = '/mtd/markers'
 PEERS = '/mtd/peers'
 HISTOGRAM = '/mtd/histogram'
 EVENTS = '/mtd/events'
+JOIN = '/mtd/join'
 
 
 #: The evaluator's traffic classes (the 'class' of its bandwidth rows): between
@@ -99,6 +100,7 @@ TABLE = (
     (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove', 'every sensor pose'),
     (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove', 'sensors, FOV polygons, targets, obstacles'),
     (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'agents, evaluator', 'run events as JSON: start, agent timeouts, end'),
+    (JOIN, 'std_msgs/msg/String', 'LOCKSTEP', 'agents', 'world', "an agent's sealed 'ready' (JSON), once it can answer"),
 )
 
 PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}

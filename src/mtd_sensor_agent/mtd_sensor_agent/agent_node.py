@@ -20,6 +20,7 @@ world's own wait for the agents and more).
 
 import dataclasses
 import hashlib
+import json
 import time
 from functools import partial
 
@@ -103,6 +104,11 @@ class SensorAgent(Node):
             self.peer_sub = lockstep_sub(PointCloud2, topics.PEERS, self.on_peer)
         self.command_pub = lockstep_pub(TwistStamped, topics.command_topic(self.sensor_id))
         self.observation_sub = lockstep_sub(PointCloud2, topics.observation_topic(self.sensor_id), self.on_observation)
+        # Ready: the world starts once every agent has said so under the run key (a stranger's
+        # publisher on this command topic must not look like this agent).
+        self.join_pub = lockstep_pub(String, topics.JOIN)
+        hello = json.dumps({'event': 'join', 'sensor': self.sensor_id})
+        self.join_pub.publish(String(data=self.key.seal_event(hello, self.name, topics.JOIN)))
         self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
 
     def open(self, data, topic, sender=auth.WORLD):

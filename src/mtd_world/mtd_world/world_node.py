@@ -77,6 +77,8 @@ class WorldNode(Node):
         self.command_subs = [lockstep_sub(TwistStamped, topics.command_topic(i), partial(self.on_command, i), raw=True)
                              for i in range(n)]
         self.histogram_sub = lockstep_sub(UInt32MultiArray, topics.HISTOGRAM, self.on_histogram, raw=True)
+        self.join_sub = lockstep_sub(String, topics.JOIN, self.on_join)
+        self.joined = set()
         obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
         self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
         self.step_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
@@ -115,7 +117,7 @@ class WorldNode(Node):
         from the first step has no result.
         """
         missing = [i for i in self.live
-                   if self.command_subs[i].get_publisher_count() < 1
+                   if i not in self.joined or self.command_subs[i].get_publisher_count() < 1
                    or self.observation_pubs[i].get_subscription_count() < 1]
         evaluator = self.histogram_sub.get_publisher_count() > 0 and self.targets_pub.get_subscription_count() > 0
         waited = time.monotonic() - self.started_at
@@ -139,6 +141,22 @@ class WorldNode(Node):
                     evaluator=self.evaluator_live, run=self.description)
         self.stepping_since = time.monotonic()
         self.publish_step()
+
+    def on_join(self, msg):
+        """An agent's sealed 'ready': it has built its algorithm and made its publishers."""
+        try:
+            claimed, text = self.key.open_event_from(msg.data, None, topics.JOIN)
+            sensor = convert.decode_event(String(data=text)).get('sensor')
+        except auth.SealError as exc:
+            self.dropped.add(topics.JOIN, exc.sender, exc.kind, str(exc))
+            return
+        except convert.MessageError as exc:
+            self.dropped.add(topics.JOIN, '?', auth.MALFORMED, str(exc))
+            return
+        if not isinstance(sensor, int) or claimed != auth.sensor_name(sensor):
+            self.dropped.add(topics.JOIN, claimed, auth.WRONG_SENDER, f'sealed by {claimed}, speaks for {sensor}')
+            return
+        self.joined.add(sensor)
 
     def publish_step(self):
         self.commands = {}
