@@ -448,27 +448,24 @@ def _dp(values, nbr_t, start, first_move):
 
     Backward: J_{T-1} = values[T-1] and J_t(k) = values[t, k] + max_m J_{t+1}(nbr[k, m]),
     the best value collected from step t + 1 on when at k after step t + 1
-    (illegal moves lead to the sentinel node n of value -inf); the best move
-    from every node is kept on the way. Forward: from the start follow the
-    kept moves. Among moves within _TIE of the best the first in MOVES wins
-    (stay first).
+    (illegal moves lead to the sentinel node n of value -inf). Forward: from
+    the start take the best move; only the path's nodes need one, so it is
+    picked there rather than kept for every node. Among moves within _TIE of
+    the best the first in MOVES wins (stay first).
     """
     horizon, n = values.shape
     J = np.empty((horizon, n + 1))
     J[:, n] = -np.inf
     J[horizon - 1, :n] = values[horizon - 1]
-    choice = np.zeros((horizon, n), dtype=np.intp)
     for t in range(horizon - 2, -1, -1):
-        G = J[t + 1].take(nbr_t)                               # (9, n): value of each move from each node
-        best = np.maximum.reduce(G, axis=0)
-        choice[t + 1] = (G >= best - _TIE).argmax(axis=0)
+        best = np.maximum.reduce(J[t + 1].take(nbr_t), axis=0)     # over the 9 moves from each node
         np.add(values[t], best, out=J[t, :n])
-    first = J[0].take(nbr_t[:, start])
-    move = first_move if first_move is not None else int((first >= first.max() - _TIE).argmax())
-    node = int(nbr_t[move, start])
-    path = [node]
-    for t in range(1, horizon):
-        node = int(nbr_t[choice[t, node], node])
+    node, path = start, []
+    for t in range(horizon):
+        options = J[t].take(nbr_t[:, node]).tolist()
+        floor = max(options) - _TIE
+        move = first_move if t == 0 and first_move is not None else next(m for m, v in enumerate(options) if v >= floor)
+        node = int(nbr_t[move, node])
         path.append(node)
     return np.array(path, dtype=np.intp), float(J[0, path[0]])
 
