@@ -33,6 +33,8 @@ class Window:
     inside: np.ndarray         # (n,) the node exists (lies in the area)
     xy: np.ndarray             # (n, 2) node positions
     clear: np.ndarray          # (n,) no occlusion near the node
+    hidden: np.ndarray         # (H,) the window nodes that are not clear
+    hidden_reach: tuple        # (t, h): step rows t and hidden nodes h a path can be at after step t + 1
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
     cells: tuple               # (x0, x1, y0, y1) the density cells any window node covers
@@ -69,6 +71,8 @@ class Planner:
         self.row = np.clip(np.arange(-T, lat.n[1] + T), 0, lat.n[1] - 1)
         a, b = np.meshgrid(np.arange(-T, T + 1), np.arange(-T, T + 1), indexing='ij')
         self.local_xy = np.stack([a.ravel(), b.ravel()], axis=1) * lat.cell
+        # After step t + 1 a path from the window's centre is at most t + 1 moves away (sup norm).
+        self.ring = np.maximum(np.abs(a), np.abs(b)).ravel()
         self.ar = np.arange(lat.block)
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
@@ -89,12 +93,15 @@ class Planner:
         rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
         nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n)
         gi, gj = self.column[rows], self.row[cols]
+        clear = self.clear[rows, cols].ravel()
+        hidden = np.nonzero(~clear)[0]
+        t, h = np.nonzero(self.ring[hidden] <= np.arange(1, self.horizon + 1)[:, None])
         x0, y0 = int(lat.origin_x[gi[0]]), int(lat.origin_y[gj[0]])
         x1 = min(int(lat.origin_x[gi[-1]]) + lat.block, self.model.shape[0])
         y1 = min(int(lat.origin_y[gj[-1]]) + lat.block, self.model.shape[1])
         return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(),
                       xy=self.local_xy + np.array([i0, j0]) * lat.cell,
-                      clear=self.clear[rows, cols].ravel(), nbr_t=nbr_t,
+                      clear=clear, hidden=hidden, hidden_reach=(t, h), nbr_t=nbr_t,
                       base=self.base[rows, cols].ravel(), cells=(x0, x1, y0, y1),
                       wx=self._axis(lat.origin_x[gi] - x0, lat.weight_x[gi], x1 - x0),
                       wy=self._axis(lat.origin_y[gj] - y0, lat.weight_y[gj], y1 - y0),
@@ -134,20 +141,36 @@ class Planner:
 
         The coverage weights separate, so it is wx @ values @ wy.T; nodes near
         obstacles instead sum over their blocks with their line-of-sight masks.
+        Those sums are only done where the path can be (win.hidden_reach: the
+        other entries cannot change the DP's path, so they keep the separable
+        value) and where the block holds a nonzero value (else the sum is 0).
         """
         lat = self.lattice
         x0, _, y0, _ = win.cells
-        T = len(cell_values)
+        T, cx, cy = cell_values.shape
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        hidden = np.nonzero(~win.clear)[0]
-        if len(hidden):
-            gi, gj = win.gi[hidden // self.w], win.gj[hidden % self.w]
-            rx = lat.origin_x[gi][:, None] - x0 + self.ar                     # (H, B)
-            ry = lat.origin_y[gj][:, None] - y0 + self.ar
-            okx = rx < cell_values.shape[1]
-            oky = ry < cell_values.shape[2]
-            weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
-                      * lat.sight[gi, gj])
-            block = cell_values[:, np.where(okx, rx, 0)[:, :, None], np.where(oky, ry, 0)[:, None, :]]
-            out[:, hidden] = (block * weight).sum(axis=(2, 3))
+        t, h = win.hidden_reach
+        if not len(t):
+            return out
+        hidden = win.hidden
+        gi, gj = win.gi[hidden // self.w], win.gj[hidden % self.w]
+        rx = lat.origin_x[gi][:, None] - x0 + self.ar                         # (H, B)
+        ry = lat.origin_y[gj][:, None] - y0 + self.ar
+        okx = rx < cx
+        oky = ry < cy
+        # Rows and columns of each step's values holding a nonzero, counted up to each index.
+        nonzero_x = np.zeros((T, cx + 1), dtype=np.intp)
+        nonzero_y = np.zeros((T, cy + 1), dtype=np.intp)
+        np.cumsum(cell_values.any(axis=2), axis=1, out=nonzero_x[:, 1:])
+        np.cumsum(cell_values.any(axis=1), axis=1, out=nonzero_y[:, 1:])
+        x_lo, x_hi = rx[:, 0][h], np.minimum(rx[:, 0] + lat.block, cx)[h]
+        y_lo, y_hi = ry[:, 0][h], np.minimum(ry[:, 0] + lat.block, cy)[h]
+        some = (nonzero_x[t, x_hi] > nonzero_x[t, x_lo]) & (nonzero_y[t, y_hi] > nonzero_y[t, y_lo])
+        out[t[~some], hidden[h[~some]]] = 0.0
+        t, h = t[some], h[some]
+        weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
+                  * lat.sight[gi, gj])                                        # (H, B, B)
+        cell = np.where(okx, rx, 0)[:, :, None] * cy + np.where(oky, ry, 0)[:, None, :]
+        block = cell_values.ravel().take(cell[h] + (t * (cx * cy))[:, None, None])
+        out[t, hidden[h]] = (block * weight[h]).sum(axis=(1, 2))
         return out
