@@ -642,7 +642,8 @@ class Krishna(Algorithm):
 
         The FOV square separates: a node sees a point when its column and its
         row are both within the FOV's half side, so the count is a small matrix product;
-        nodes near obstacles then drop the points their line of sight misses.
+        nodes near obstacles then drop the points their line of sight misses
+        (where a path can be: the other entries cannot change the DP's path).
         """
         info, T, w = self.info, self.horizon, self.planner.w
         segments = self.planner.segments
@@ -661,13 +662,13 @@ class Krishna(Algorithm):
         in_x = (np.abs(path[:, :, 0:1] - xs) <= half) * weight[:, :, None]          # (T, N, w)
         in_y = (np.abs(path[:, :, 1:2] - ys) <= half).astype(float)
         counts = (in_x.transpose(0, 2, 1) @ in_y).reshape(T, -1)
-        if len(segments) and not win.clear.all():
-            hidden = np.nonzero(~win.clear)[0]
+        if len(win.segments) and len(win.hidden):
+            hidden = win.hidden
             a, b = hidden // w, hidden % w
-            seen = (in_x[:, :, a] > 0) & (in_y[:, :, b] > 0)                        # (T, N, H)
+            seen = (in_x[:, :, a] > 0) & (in_y[:, :, b] > 0) & win.reach[:, None, :]  # (T, N, H)
             t, k, h = np.nonzero(seen)
             if len(t):
-                blocked = geometry.segments_cross(win.xy[hidden[h]], path[t, k], segments).any(axis=1)
+                blocked = geometry.segments_cross(win.xy[hidden[h]], path[t, k], win.segments).any(axis=1)
                 np.subtract.at(counts, (t[blocked], hidden[h[blocked]]), weight[t[blocked], k[blocked]])
         return counts * win.inside
 

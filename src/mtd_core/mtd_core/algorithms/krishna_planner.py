@@ -34,7 +34,8 @@ class Window:
     xy: np.ndarray             # (n, 2) node positions
     clear: np.ndarray          # (n,) no occlusion near the node
     hidden: np.ndarray         # (H,) the window nodes that are not clear
-    hidden_reach: tuple        # (t, h): step rows t and hidden nodes h a path can be at after step t + 1
+    reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
+    segments: np.ndarray       # (M, 4) the obstacles a line of sight from a window node may meet
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
     cells: tuple               # (x0, x1, y0, y1) the density cells any window node covers
@@ -95,13 +96,17 @@ class Planner:
         gi, gj = self.column[rows], self.row[cols]
         clear = self.clear[rows, cols].ravel()
         hidden = np.nonzero(~clear)[0]
-        t, h = np.nonzero(self.ring[hidden] <= np.arange(1, self.horizon + 1)[:, None])
+        xy = self.local_xy + np.array([i0, j0]) * lat.cell
+        lo, hi = xy.min(axis=0) - self.half - 1.0, xy.max(axis=0) + self.half + 1.0
+        seg = self.segments
+        near = ((np.minimum(seg[:, 0], seg[:, 2]) <= hi[0]) & (np.maximum(seg[:, 0], seg[:, 2]) >= lo[0])
+                & (np.minimum(seg[:, 1], seg[:, 3]) <= hi[1]) & (np.maximum(seg[:, 1], seg[:, 3]) >= lo[1]))
         x0, y0 = int(lat.origin_x[gi[0]]), int(lat.origin_y[gj[0]])
         x1 = min(int(lat.origin_x[gi[-1]]) + lat.block, self.model.shape[0])
         y1 = min(int(lat.origin_y[gj[-1]]) + lat.block, self.model.shape[1])
         return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(),
-                      xy=self.local_xy + np.array([i0, j0]) * lat.cell,
-                      clear=clear, hidden=hidden, hidden_reach=(t, h), nbr_t=nbr_t,
+                      xy=xy, clear=clear, hidden=hidden, nbr_t=nbr_t, segments=seg[near],
+                      reach=self.ring[hidden] <= np.arange(1, self.horizon + 1)[:, None],
                       base=self.base[rows, cols].ravel(), cells=(x0, x1, y0, y1),
                       wx=self._axis(lat.origin_x[gi] - x0, lat.weight_x[gi], x1 - x0),
                       wy=self._axis(lat.origin_y[gj] - y0, lat.weight_y[gj], y1 - y0),
@@ -141,7 +146,7 @@ class Planner:
 
         The coverage weights separate, so it is wx @ values @ wy.T; nodes near
         obstacles instead sum over their blocks with their line-of-sight masks.
-        Those sums are only done where the path can be (win.hidden_reach: the
+        Those sums are only done where the path can be (win.reach: the
         other entries cannot change the DP's path, so they keep the separable
         value) and where the block holds a nonzero value (else the sum is 0).
         """
@@ -149,7 +154,7 @@ class Planner:
         x0, _, y0, _ = win.cells
         T, cx, cy = cell_values.shape
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        t, h = win.hidden_reach
+        t, h = np.nonzero(win.reach)
         if not len(t):
             return out
         hidden = win.hidden
