@@ -89,18 +89,23 @@ def segments_cross(p, q, segments):
         return np.zeros((len(p), len(segments)), dtype=bool)
     px, py = p[:, 0:1], p[:, 1:2]
     qx, qy = q[:, 0:1], q[:, 1:2]
-    ax, ay, bx, by = (segments[:, i][None, :] for i in range(4))
-    # Most moves are nowhere near an obstacle: disjoint bounding boxes settle them cheaply.
+    ax, ay, bx, by = segments.T[:, None, :]
+    # Most moves are nowhere near an obstacle: disjoint bounding boxes settle them cheaply,
+    # and the sign tests are done for the other pairs only.
     near = ((np.minimum(px, qx) <= np.maximum(ax, bx)) & (np.minimum(ax, bx) <= np.maximum(px, qx))
             & (np.minimum(py, qy) <= np.maximum(ay, by)) & (np.minimum(ay, by) <= np.maximum(py, qy)))
-    if not near.any():
+    n, m = np.nonzero(near)
+    if not len(n):
         return near
+    px, py, qx, qy = p[n, 0], p[n, 1], q[n, 0], q[n, 1]
+    ax, ay, bx, by = segments[m].T
     d1 = _cross(ax, ay, bx, by, px, py)
     d2 = _cross(ax, ay, bx, by, qx, qy)
     d3 = _cross(px, py, qx, qy, ax, ay)
     d4 = _cross(px, py, qx, qy, bx, by)
     # Collinear pieces pass the sign test even when disjoint: the bounding boxes decide those.
-    return near & (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    near[n, m] = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    return near
 
 
 def in_fov(sensors, points, fov):
