@@ -142,16 +142,23 @@ class World:
         hits = geometry.segments_cross(start, new, self.obstacles)
         blocked = hits.any(axis=1)
         self.target_follow[~blocked] = 0.0
-        for i in np.nonzero(blocked)[0]:
+        idx = np.nonzero(blocked)[0]
+        if not len(idx):
+            return new
+        sign = np.empty(len(idx))
+        walk = np.empty((len(idx), 2))
+        for n, i in enumerate(idx):
             d = geometry.direction(self.obstacles[np.argmax(hits[i])])
             v = t[i, 3:5]
-            sign = self.target_follow[i] or (1.0 if np.dot(v, d) >= 0 else -1.0)
-            walk = start[i] + sign * np.hypot(*v) * d
-            if geometry.segments_cross(start[i], walk, self.obstacles).any():
-                sign, walk = -sign, start[i]
-            self.target_follow[i] = sign
-            t[i, 3:5] = walk - start[i]
-            new[i] = walk
+            sign[n] = self.target_follow[i] or (1.0 if np.dot(v, d) >= 0 else -1.0)
+            walk[n] = start[i] + sign[n] * np.hypot(*v) * d
+        # The walks are tested all at once: each target's test is its own.
+        back = geometry.segments_cross(start[idx], walk, self.obstacles).any(axis=1)
+        sign[back] = -sign[back]
+        walk[back] = start[idx[back]]
+        self.target_follow[idx] = sign
+        t[idx, 3:5] = walk - start[idx]
+        new[idx] = walk
         return new
 
     def _move_sources(self):

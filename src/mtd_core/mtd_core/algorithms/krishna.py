@@ -495,11 +495,12 @@ def predict_targets(targets, horizon, area, segments, may_bounce=None):
     check = np.arange(len(pos)) if may_bounce is None else np.nonzero(may_bounce)[0]
     if len(segments) and len(check):
         hit = geometry.segments_cross(pos[check], path[-1, check], segments).any(axis=1)
-        for k in check[hit]:
-            p, v = pos[k:k + 1].copy(), vel[k:k + 1].copy()
+        k = check[hit]
+        if len(k):
+            p, v = pos[k].copy(), vel[k].copy()
             for t in range(horizon):
                 p = geometry.bounce_step(p, v, segments)
-                path[t, k] = p[0]
+                path[t, k] = p
     inside = ((path >= 0) & (path <= area)).all(axis=2)
     alive = np.logical_and.accumulate(inside, axis=0)
     return path, alive
