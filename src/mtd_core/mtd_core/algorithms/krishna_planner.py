@@ -15,6 +15,7 @@ import dataclasses
 import functools
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from .. import geometry
 
@@ -172,10 +173,12 @@ class Planner:
         y_lo, y_hi = ry[:, 0][h], np.minimum(ry[:, 0] + lat.block, cy)[h]
         some = (nonzero_x[t, x_hi] > nonzero_x[t, x_lo]) & (nonzero_y[t, y_hi] > nonzero_y[t, y_lo])
         out[t[~some], hidden[h[~some]]] = 0.0
-        t, h = t[some], h[some]
+        t, h, x_lo, y_lo = t[some], h[some], x_lo[some], y_lo[some]
         weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
                   * lat.sight[gi, gj])                                        # (H, B, B)
-        cell = np.where(okx, rx, 0)[:, :, None] * cy + np.where(oky, ry, 0)[:, None, :]
-        block = cell_values.ravel().take(cell[h] + (t * (cx * cy))[:, None, None])
+        # Each block is a view of the values, padded with zeros where it runs past them (weight 0 there).
+        padded = np.zeros((T, cx + lat.block, cy + lat.block))
+        padded[:, :cx, :cy] = cell_values
+        block = sliding_window_view(padded, (lat.block, lat.block), axis=(1, 2))[t, x_lo, y_lo]
         out[t, hidden[h]] = (block * weight[h]).sum(axis=(1, 2))
         return out
