@@ -15,7 +15,6 @@ import dataclasses
 import functools
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from .. import geometry
 
@@ -43,6 +42,7 @@ class Window:
     wx: np.ndarray             # (w, x1 - x0)
     wy: np.ndarray             # (w, y1 - y0)
     centre: int                # window index of (i0, j0)
+    corner: tuple              # (i0, j0) as padded indices: the window's key
 
 
 class Planner:
@@ -78,6 +78,8 @@ class Planner:
         self.ar = np.arange(lat.block)
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
+        # The occluded nodes' weights of the last windows planned with a peer's plan (about 300 kB each).
+        self.sight_weights = functools.lru_cache(maxsize=32)(self._sight_weights)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
         self.static_path = functools.lru_cache(maxsize=16384)(self._static_path)
         # Density cells from which a target may meet an obstacle within T steps.
@@ -111,7 +113,7 @@ class Planner:
                       base=self.base[rows, cols].ravel(), cells=(x0, x1, y0, y1),
                       wx=self._axis(lat.origin_x[gi] - x0, lat.weight_x[gi], x1 - x0),
                       wy=self._axis(lat.origin_y[gj] - y0, lat.weight_y[gj], y1 - y0),
-                      centre=n // 2)
+                      centre=n // 2, corner=(i0, j0))
 
     def _static_path(self, i0, j0, first_move):
         win = self.window(i0, j0)
@@ -142,6 +144,28 @@ class Planner:
         np.maximum.at(covered, (t, rx[q, t, a], ry[q, t, b]), share[q, t, a, b])
         return covered
 
+    def _sight_weights(self, i0, j0):
+        """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
+
+        Returns the weights (H, B, B), each node's block origin in window cells
+        (H, 2), the distinct origins (O, 2) and which of them each node has (H,).
+        """
+        win, lat = self.window(i0, j0), self.lattice
+        x0, x1, y0, y1 = win.cells
+        gi, gj = win.gi[win.hidden // self.w], win.gj[win.hidden % self.w]
+        rx = lat.origin_x[gi][:, None] - x0 + self.ar                         # (H, B)
+        ry = lat.origin_y[gj][:, None] - y0 + self.ar
+        okx = rx < x1 - x0
+        oky = ry < y1 - y0
+        weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
+                  * lat.sight[gi, gj])
+        lo = np.stack([rx[:, 0], ry[:, 0]], axis=1)
+        keys, which = np.unique(lo[:, 0] * (y1 - y0 + 1) + lo[:, 1], return_inverse=True)
+        corners = np.stack(np.divmod(keys, y1 - y0 + 1), axis=1)
+        for a in (weight, lo, corners, which):
+            a.setflags(write=False)
+        return weight, lo, corners, which
+
     def seen_value(self, win, cell_values):
         """(T, n): cell_values (T, cx, cy) over win.cells, weighted by what each node covers and sees.
 
@@ -151,34 +175,27 @@ class Planner:
         other entries cannot change the DP's path, so they keep the separable
         value) and where the block holds a nonzero value (else the sum is 0).
         """
-        lat = self.lattice
-        x0, _, y0, _ = win.cells
         T, cx, cy = cell_values.shape
+        B = self.lattice.block
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
         t, h = np.nonzero(win.reach)
         if not len(t):
             return out
-        hidden = win.hidden
-        gi, gj = win.gi[hidden // self.w], win.gj[hidden % self.w]
-        rx = lat.origin_x[gi][:, None] - x0 + self.ar                         # (H, B)
-        ry = lat.origin_y[gj][:, None] - y0 + self.ar
-        okx = rx < cx
-        oky = ry < cy
+        weight, lo, corners, which = self.sight_weights(*win.corner)
         # Rows and columns of each step's values holding a nonzero, counted up to each index.
         nonzero_x = np.zeros((T, cx + 1), dtype=np.intp)
         nonzero_y = np.zeros((T, cy + 1), dtype=np.intp)
         np.cumsum(cell_values.any(axis=2), axis=1, out=nonzero_x[:, 1:])
         np.cumsum(cell_values.any(axis=1), axis=1, out=nonzero_y[:, 1:])
-        x_lo, x_hi = rx[:, 0][h], np.minimum(rx[:, 0] + lat.block, cx)[h]
-        y_lo, y_hi = ry[:, 0][h], np.minimum(ry[:, 0] + lat.block, cy)[h]
+        x_lo, y_lo = lo[h, 0], lo[h, 1]
+        x_hi, y_hi = np.minimum(x_lo + B, cx), np.minimum(y_lo + B, cy)
         some = (nonzero_x[t, x_hi] > nonzero_x[t, x_lo]) & (nonzero_y[t, y_hi] > nonzero_y[t, y_lo])
-        out[t[~some], hidden[h[~some]]] = 0.0
-        t, h, x_lo, y_lo = t[some], h[some], x_lo[some], y_lo[some]
-        weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
-                  * lat.sight[gi, gj])                                        # (H, B, B)
-        # Each block is a view of the values, padded with zeros where it runs past them (weight 0 there).
-        padded = np.zeros((T, cx + lat.block, cy + lat.block))
+        out[t[~some], win.hidden[h[~some]]] = 0.0
+        t, h = t[some], h[some]
+        # The window's nodes share a few block origins: their blocks, padded with zeros where
+        # they run past the values (where the weight is 0), are cut once per step.
+        padded = np.zeros((T, cx + B, cy + B))
         padded[:, :cx, :cy] = cell_values
-        block = sliding_window_view(padded, (lat.block, lat.block), axis=(1, 2))[t, x_lo, y_lo]
-        out[t, hidden[h]] = (block * weight[h]).sum(axis=(1, 2))
+        blocks = np.stack([padded[:, a:a + B, b:b + B] for a, b in corners.tolist()], axis=1)     # (T, O, B, B)
+        out[t, win.hidden[h]] = (blocks[t, which[h]] * weight[h]).sum(axis=(1, 2))
         return out
