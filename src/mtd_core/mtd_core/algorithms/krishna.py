@@ -556,6 +556,7 @@ class Krishna(Algorithm):
         self.horizon = horizon
         self.penalty = float(p['overlap_penalty'])
         self.plan = None
+        self.ahead = np.arange(horizon)          # steps step + 1 .. step + T less one
         # A peer farther than this (sup norm) cannot see what this sensor may see within T steps.
         self.reach = geometry.as_fov(info.fov).width + 2 * horizon * info.sensor_speed + 2 * float(p['density_cell'])
 
@@ -601,7 +602,7 @@ class Krishna(Algorithm):
             plan = np.asarray(msg.plan, dtype=float).reshape(-1, 2)
             if len(plan):
                 # plan[k] is for step msg.step + k + 1 (one step stale when read); hold the last.
-                k = np.clip(obs.step + np.arange(1, T + 1) - msg.step - 1, 0, len(plan) - 1)
+                k = np.minimum(np.maximum(obs.step + self.ahead - msg.step, 0), len(plan) - 1)
                 rows.append(plan[k])
             else:
                 rows.append(np.repeat(where[None], T, axis=0))
