@@ -556,7 +556,7 @@ class Krishna(Algorithm):
         self.horizon = horizon
         self.penalty = float(p['overlap_penalty'])
         self.plan = None
-        self.ahead = np.arange(horizon)          # steps step + 1 .. step + T less one
+        self.ahead = np.arange(horizon)          # a plan read at step s has steps s + 1 .. s + T at s - sent + ahead
         # A peer farther than this (sup norm) cannot see what this sensor may see within T steps.
         self.reach = geometry.as_fov(info.fov).width + 2 * horizon * info.sensor_speed + 2 * float(p['density_cell'])
 
