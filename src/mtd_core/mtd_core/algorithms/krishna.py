@@ -448,27 +448,24 @@ def _dp(values, nbr_t, start, first_move):
 
     Backward: J_{T-1} = values[T-1] and J_t(k) = values[t, k] + max_m J_{t+1}(nbr[k, m]),
     the best value collected from step t + 1 on when at k after step t + 1
-    (illegal moves lead to the sentinel node n of value -inf); the best move
-    from every node is kept on the way. Forward: from the start follow the
-    kept moves. Among moves within _TIE of the best the first in MOVES wins
-    (stay first).
+    (illegal moves lead to the sentinel node n of value -inf). Forward: from
+    the start take the best move; only the path's nodes need one, so it is
+    picked there rather than kept for every node. Among moves within _TIE of
+    the best the first in MOVES wins (stay first).
     """
     horizon, n = values.shape
     J = np.empty((horizon, n + 1))
     J[:, n] = -np.inf
     J[horizon - 1, :n] = values[horizon - 1]
-    choice = np.zeros((horizon, n), dtype=np.intp)
     for t in range(horizon - 2, -1, -1):
-        G = J[t + 1].take(nbr_t)                               # (9, n): value of each move from each node
-        best = np.maximum.reduce(G, axis=0)
-        choice[t + 1] = (G >= best - _TIE).argmax(axis=0)
+        best = np.maximum.reduce(J[t + 1].take(nbr_t), axis=0)     # over the 9 moves from each node
         np.add(values[t], best, out=J[t, :n])
-    first = J[0].take(nbr_t[:, start])
-    move = first_move if first_move is not None else int((first >= first.max() - _TIE).argmax())
-    node = int(nbr_t[move, start])
-    path = [node]
-    for t in range(1, horizon):
-        node = int(nbr_t[choice[t, node], node])
+    node, path = start, []
+    for t in range(horizon):
+        options = J[t].take(nbr_t[:, node]).tolist()
+        floor = max(options) - _TIE
+        move = first_move if t == 0 and first_move is not None else next(m for m, v in enumerate(options) if v >= floor)
+        node = int(nbr_t[move, node])
         path.append(node)
     return np.array(path, dtype=np.intp), float(J[0, path[0]])
 
@@ -498,11 +495,12 @@ def predict_targets(targets, horizon, area, segments, may_bounce=None):
     check = np.arange(len(pos)) if may_bounce is None else np.nonzero(may_bounce)[0]
     if len(segments) and len(check):
         hit = geometry.segments_cross(pos[check], path[-1, check], segments).any(axis=1)
-        for k in check[hit]:
-            p, v = pos[k:k + 1].copy(), vel[k:k + 1].copy()
+        k = check[hit]
+        if len(k):
+            p, v = pos[k].copy(), vel[k].copy()
             for t in range(horizon):
                 p = geometry.bounce_step(p, v, segments)
-                path[t, k] = p[0]
+                path[t, k] = p
     inside = ((path >= 0) & (path <= area)).all(axis=2)
     alive = np.logical_and.accumulate(inside, axis=0)
     return path, alive
@@ -558,6 +556,7 @@ class Krishna(Algorithm):
         self.horizon = horizon
         self.penalty = float(p['overlap_penalty'])
         self.plan = None
+        self.ahead = np.arange(horizon)          # a plan read at step s has steps s + 1 .. s + T at s - sent + ahead
         # A peer farther than this (sup norm) cannot see what this sensor may see within T steps.
         self.reach = geometry.as_fov(info.fov).width + 2 * horizon * info.sensor_speed + 2 * float(p['density_cell'])
 
@@ -603,7 +602,7 @@ class Krishna(Algorithm):
             plan = np.asarray(msg.plan, dtype=float).reshape(-1, 2)
             if len(plan):
                 # plan[k] is for step msg.step + k + 1 (one step stale when read); hold the last.
-                k = np.clip(obs.step + np.arange(1, T + 1) - msg.step - 1, 0, len(plan) - 1)
+                k = np.minimum(np.maximum(obs.step + self.ahead - msg.step, 0), len(plan) - 1)
                 rows.append(plan[k])
             else:
                 rows.append(np.repeat(where[None], T, axis=0))
@@ -645,7 +644,8 @@ class Krishna(Algorithm):
 
         The FOV square separates: a node sees a point when its column and its
         row are both within the FOV's half side, so the count is a small matrix product;
-        nodes near obstacles then drop the points their line of sight misses.
+        nodes near obstacles then drop the points their line of sight misses
+        (where a path can be: the other entries cannot change the DP's path).
         """
         info, T, w = self.info, self.horizon, self.planner.w
         segments = self.planner.segments
@@ -664,13 +664,13 @@ class Krishna(Algorithm):
         in_x = (np.abs(path[:, :, 0:1] - xs) <= half) * weight[:, :, None]          # (T, N, w)
         in_y = (np.abs(path[:, :, 1:2] - ys) <= half).astype(float)
         counts = (in_x.transpose(0, 2, 1) @ in_y).reshape(T, -1)
-        if len(segments) and not win.clear.all():
-            hidden = np.nonzero(~win.clear)[0]
+        if len(win.segments) and len(win.hidden):
+            hidden = win.hidden
             a, b = hidden // w, hidden % w
-            seen = (in_x[:, :, a] > 0) & (in_y[:, :, b] > 0)                        # (T, N, H)
+            seen = (in_x[:, :, a] > 0) & (in_y[:, :, b] > 0) & win.reach[:, None, :]  # (T, N, H)
             t, k, h = np.nonzero(seen)
             if len(t):
-                blocked = geometry.segments_cross(win.xy[hidden[h]], path[t, k], segments).any(axis=1)
+                blocked = geometry.segments_cross(win.xy[hidden[h]], path[t, k], win.segments).any(axis=1)
                 np.subtract.at(counts, (t[blocked], hidden[h[blocked]]), weight[t[blocked], k[blocked]])
         return counts * win.inside
 
