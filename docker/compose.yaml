@@ -24,6 +24,9 @@
 #                      concurrent launch on the host never shares it
 #   MTD_PEER_TIMEOUT   seconds an agent waits for a silent peer: half of
 #                      MTD_AGENT_TIMEOUT, as `mtd launch` gives it
+#   MTD_STARTUP_TIMEOUT seconds the world waits for its agents (120.0)
+#   MTD_WORLD_TIMEOUT  seconds agents and evaluator wait for a silent world:
+#                      three MTD_AGENT_TIMEOUTs, as `mtd launch` gives it
 #   MTD_RUN_KEY_FILE   the run's secret key on the host, mounted read-only into
 #                      every container (default ../runs/run.key). Make it first:
 #                        (umask 077 && mkdir -p runs && head -c 32 /dev/urandom > runs/run.key)
@@ -79,7 +82,9 @@ services:
       -p run:=${MTD_RUN:-0}
       -p steps:=${MTD_STEPS:-0}
       -p warmup:=${MTD_WARMUP:--1}
+      -p algorithm:=${MTD_ALGORITHM:-sj}
       -p agent_timeout:=${MTD_AGENT_TIMEOUT:-5.0}
+      -p startup_timeout:=${MTD_STARTUP_TIMEOUT:-120.0}
       -p use_sim_time:=false
       -p run_key_file:=/run/mtd/run.key
 
@@ -100,6 +105,7 @@ services:
       -p summary_path:=/ws/runs/${MTD_SCENARIO:-standard}-${MTD_CASE:-known}-${MTD_ALGORITHM:-sj}-seed${MTD_SEED:-1}-run${MTD_RUN:-0}.json
       -p bag_path:=/ws/runs/${MTD_SCENARIO:-standard}-${MTD_CASE:-known}-${MTD_ALGORITHM:-sj}-seed${MTD_SEED:-1}-run${MTD_RUN:-0}.mcap
       -p use_sim_time:=true
+      -p startup_timeout:=${MTD_STARTUP_TIMEOUT:-120.0} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0}
       -p run_key_file:=/run/mtd/run.key
 
   # One agent per sensor of the scenario, sensor_id 0..4.
@@ -110,7 +116,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=0 -p use_sim_time:=true
-      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0} -p run_key_file:=/run/mtd/run.key
 
   agent_1:
     <<: *common
@@ -119,7 +125,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=1 -p use_sim_time:=true
-      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0} -p run_key_file:=/run/mtd/run.key
 
   agent_2:
     <<: *common
@@ -128,7 +134,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=2 -p use_sim_time:=true
-      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0} -p run_key_file:=/run/mtd/run.key
 
   agent_3:
     <<: *common
@@ -137,7 +143,7 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=3 -p use_sim_time:=true
-      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0} -p run_key_file:=/run/mtd/run.key
 
   agent_4:
     <<: *common
@@ -146,4 +152,4 @@ services:
       -p scenario:=${MTD_SCENARIO:-standard} -p algorithm:=${MTD_ALGORITHM:-sj}
       -p seed:=${MTD_SEED:-1} -p run:=${MTD_RUN:-0}
       -p sensor_id:=4 -p use_sim_time:=true
-      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p run_key_file:=/run/mtd/run.key
+      -p peer_timeout:=${MTD_PEER_TIMEOUT:-2.5} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0} -p run_key_file:=/run/mtd/run.key

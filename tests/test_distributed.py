@@ -41,8 +41,9 @@ def test_distributed_run_equals_in_process_run(algorithm):
     assert summary['complete'] and summary['dead'] == [], summary['events']
     # In lockstep from the first step: the world started with the evaluator, not after giving up on it.
     start = [e for e in summary['events'] if e.get('event') == 'start']
-    assert start == [{'event': 'start', 'steps': WARMUP + STEPS, 'sensors': scenario.n_sensors,
-                      'live': list(range(scenario.n_sensors)), 'evaluator': True}]
+    assert [dict(e, run=None) for e in start] == [{'event': 'start', 'steps': WARMUP + STEPS, 'sensors': scenario.n_sensors,
+                                                  'live': list(range(scenario.n_sensors)), 'evaluator': True, 'run': None}]
+    assert start[0]['run']['algorithm'] == algorithm and start[0]['run']['seed'] == 3
     np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, case, algorithm, 3))
 
 

@@ -196,7 +196,7 @@ def test_a_tampered_histogram_is_reported_as_a_mismatch_with_exit_1(launch_bag, 
 
 def test_the_bag_reads_with_mcap_ros2_and_with_rosbags_from_embedded_definitions(any_bag, scenario):
     _, path = any_bag
-    expected_topics = {t for t, _, _ in topics.graph(scenario.n_sensors)}
+    expected_topics = {t for t, _, _ in topics.recorded_graph(scenario.n_sensors)}
     by_mcap_ros2 = Counter(m.topic for m in bag.read_bag(path))
     with AnyReader([path]) as reader:
         assert reader.default_typestore is None

@@ -22,7 +22,7 @@ class RunRecorder:
         meta = {'mtd': {'scenario': scenario.name, 'scenario_yaml': scenario.text,
                         **{k: str(v) for k, v in run_info.items()}}}
         self.writer = BagWriter(path, metadata=meta)
-        for topic, msg_type, profile in topics.graph(scenario.n_sensors):
+        for topic, msg_type, profile in topics.recorded_graph(scenario.n_sensors):
             self.writer.add_topic(topic, msg_type, profile)
             self.types[topic] = msg_type
         self.step = int(run_info.get('warmup', 0))

@@ -127,6 +127,11 @@ def graph(n_sensors, readers=False):
     return out
 
 
+def recorded_graph(n_sensors):
+    """What a run's bag holds: the whole graph but the start-up handshake (/mtd/join), which is no part of a run."""
+    return [g for g in graph(n_sensors) if g[0] != JOIN]
+
+
 def split_type(msg_type):
     """('pkg', 'Type') of 'pkg/msg/Type' or 'pkg/Type'; ValueError for anything else."""
     match = _TYPE_NAME.match(msg_type)

@@ -124,7 +124,7 @@ class WorldNode(Node):
         if missing and waited < self.startup_timeout:
             return
         if len(missing) == len(self.live):
-            readers = self.obstacles_pub.get_subscription_count() - (1 if evaluator else 0)
+            readers = self.obstacles_pub.get_subscription_count() - self.targets_pub.get_subscription_count()
             reason = f'no agent joined within {self.startup_timeout:g} s: {nobody_joined_hint(readers)}'
             self.report('abort', reason=reason)
             self.finished.set_result(reason)
@@ -274,7 +274,8 @@ def nobody_joined_hint(map_readers):
     """The likely cause of an empty graph, from what reads the map and this node's own environment.
 
     An agent reads the obstacle map first and joins only once the map's seal
-    verifies; readers of the map that never join hold another run key.
+    verifies; readers of the map that never join hold another run key. (The
+    evaluator reads the map too, and is the one reader of the ground truth.)
     """
     if map_readers > 0:
         return (f"{map_readers} node(s) read the obstacle map but never joined: do they hold this run's key file "
