@@ -5,16 +5,18 @@
 
   Fast DDS 2.14's defaults send a heartbeat every 3 s, so one lost sample of
   the lockstep waits up to 3 s for its repair; at 10 % packet loss that
-  declared healthy agents dead at a 5 s agent timeout. A 50 ms heartbeat
-  costs a few small packets per writer and second. mtd_interfaces.node_main
-  points FASTRTPS_DEFAULT_PROFILES_FILE here unless the user set it.
+  declared healthy agents dead at a 5 s agent timeout
+  (benchmarks/multihost_speed.py). 100 ms, not less: a 50 ms heartbeat cost
+  the loss-free lockstep about 9 % of its steps/s, 100 ms nothing measurable.
+  mtd_interfaces.node_main points FASTRTPS_DEFAULT_PROFILES_FILE here unless
+  the user set it.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <data_writer profile_name="mtd_lockstep_writer" is_default_profile="true">
       <times>
         <initialHeartbeatDelay><sec>0</sec><nanosec>10000000</nanosec></initialHeartbeatDelay>
-        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
         <nackResponseDelay><sec>0</sec><nanosec>5000000</nanosec></nackResponseDelay>
       </times>
     </data_writer>
