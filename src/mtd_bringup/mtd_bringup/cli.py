@@ -93,6 +93,15 @@ def _key_file(text):
     return text
 
 
+def _scheduler(text):
+    """tcp://HOST:PORT, the address `dask scheduler` prints; checked here so a typo is not a 10 s wait."""
+    import re
+    m = re.fullmatch(r'tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]{1,253}):([0-9]{1,5})', text)
+    if not m or not 1 <= int(m[2]) <= 65535:
+        raise argparse.ArgumentTypeError(f'must be tcp://HOST:PORT (as dask scheduler prints it), got {short(text)}')
+    return text
+
+
 def _positive_int(text):
     return _whole_number(text, 1, 'positive')
 
@@ -183,7 +192,10 @@ def build_parser():
     p.add_argument('--steps', type=_steps, default=1000, help='measured steps per run')
     p.add_argument('--warmup', type=_warmup, default=600)
     p.add_argument('--seed', type=_seed, default=1)
-    p.add_argument('--jobs', type=_jobs, default=None, help='worker processes (default: every core)')
+    p.add_argument('--jobs', type=_jobs, default=None,
+                   help='worker processes of the local Dask cluster (default: every core this process may use)')
+    p.add_argument('--scheduler', type=_scheduler, default=None, metavar='tcp://HOST:PORT',
+                   help='run the runs on the Dask cluster of this scheduler instead (README: Sweeps on a cluster)')
     p.add_argument('--configs', nargs='+', choices=experiments.CONFIGS, default=None)
     p.add_argument('--cases', nargs='+', choices=CASES, default=None)
     p.add_argument('--algorithms', nargs='+', default=None, help='default: krishna parker sj')

@@ -10,12 +10,19 @@ combination of the values, each a scenario field overridden in every config
 (`scenario.with_overrides`), on the same seeds, so the points differ only in
 the choice. The table then has a column per key, and `sweep.png` plots k0
 and k1 against the points.
+
+Every run is a Dask task: on a `LocalCluster` of this machine by default, on
+an existing cluster with `--scheduler tcp://HOST:PORT`. A run is a pure
+function of its parameters and its scenario's text, and the tables are built
+from the runs sorted by key, so any number of workers finishing in any order
+writes the same tables.
 """
 
+import contextlib
 import functools
+import hashlib
 import itertools
 import json
-import multiprocessing
 import os
 import sys
 from pathlib import Path
@@ -26,9 +33,10 @@ import yaml
 from mtd_core import metrics
 from mtd_core.algorithms import PAPER_ALGORITHMS, REGISTRY
 from mtd_core.engine import run_once
-from mtd_core.scenario import CASES, load_scenario, with_overrides
+from mtd_core.scenario import CASES, load_scenario, parse_scenario, with_overrides
 
 from . import comparison
+from .cli import one_line
 from .coverage import ceiling_row
 from .errors import UsageError
 from .progress import Progress
@@ -40,6 +48,10 @@ LABELS = {'krishna': 'Krishna', 'parker': 'Parker', 'sj': 'SJ', 'random': 'Rando
           'stationary': 'Stationary', 'local': 'Local'}
 CSV_COLUMNS = ('config', 'case', 'algorithm', 'runs', 'steps', 'k0', 'k1', 'k2', 'k3', 'k4plus', 'k1_ci95', 'A')
 SWEEP_COLUMNS = ('k0_ci95',)
+#: Seconds `--scheduler` has to answer: an address nothing listens on is one line, not a hang.
+CONNECT_TIMEOUT = 10
+#: Failed runs named one by one; a broken worker install fails every run, and one line each would bury the cause.
+FAILURES_SHOWN = 5
 
 
 def parse_sets(specs):
@@ -87,14 +99,19 @@ def point_label(point):
 
 
 @functools.lru_cache(maxsize=None)
-def _scenario(config, point_json='{}'):
-    """A worker runs many runs of each config and point: parse (and draw its obstacles) once."""
-    return with_overrides(load_scenario(config), json.loads(point_json))
+def _scenario(config, point_json='{}', text=None):
+    """A worker runs many runs of each config and point: parse (and draw its obstacles) once.
+
+    With `text` (a task's), the scenario is the client's YAML, not whatever the worker has installed under that name.
+    """
+    base = load_scenario(config) if text is None else parse_scenario(text, config)
+    return with_overrides(base, json.loads(point_json))
 
 
-def _run_task(task):
+def run_task(task, text):
+    """One run of the grid, a Dask task; importable by name, so a worker needs only the project installed."""
     config, point_json, case, algorithm, run, seed, steps, warmup = task
-    scenario = _scenario(config, point_json)
+    scenario = _scenario(config, point_json, text)
     result = run_once(scenario, case, algorithm, seed, run, steps, warmup)
     s = result.summary()
     row = {'config': config, 'case': case, 'algorithm': algorithm, 'run': run,
@@ -103,6 +120,74 @@ def _run_task(task):
     if point_json != '{}':
         row['set'] = json.loads(point_json)
     return row
+
+
+def task_key(task, text):
+    """The Dask key of a run: the same parameters and scenario always name the same run, on any cluster."""
+    config, _, case, algorithm, run = task[:5]
+    digest = hashlib.sha256(json.dumps([task, text]).encode()).hexdigest()[:16]
+    return f'mtd-run-{config}-{case}-{algorithm}-{run}-{digest}'
+
+
+def local_cores():
+    """The cores this process may use (taskset, a container's cpuset), not all the machine has."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def dask_client(scheduler=None, jobs=None):
+    """A Client of the cluster at `scheduler`, or of a fresh LocalCluster of `jobs` single-threaded processes."""
+    import logging
+
+    from distributed import Client, LocalCluster
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT, set_as_default=False)
+        except OSError as exc:
+            raise UsageError(f'--scheduler {scheduler}: cannot connect: {exc}') from None
+        with client:
+            yield client
+        return
+    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR, preload=['mtd_bringup.dask_worker'])
+    with cluster, Client(cluster, set_as_default=False) as client:
+        yield client
+
+
+def _run_name(task):
+    config, point_json, case, algorithm, run = task[:5]
+    point = json.loads(point_json)
+    return f'{config}{f" ({point_label(point)})" if point else ""} {case} {algorithm} run {run}'
+
+
+def run_grid(client, tasks, texts, log, done, bar):
+    """Run `tasks` on `client`'s cluster, each row appended to `log` as it arrives; the failed tasks and their errors.
+
+    A run whose worker is lost is run again on another (the scheduler's `allowed-failures`, 3 losses of the same run
+    by default, bounds it); a run that raises is reported, not retried: the same parameters would raise again.
+    """
+    from distributed import as_completed
+    by_key = {task_key(task, texts[task[0]]): task for task in tasks}
+    # Only as_completed holds the futures, so each result is let go once written.
+    completed = as_completed([client.submit(run_task, task, texts[task[0]], key=key, retries=0)
+                              for key, task in by_key.items()], client.loop, with_results=True, raise_errors=False)
+    failed = []
+    for future, result in completed:
+        if future.status == 'error':
+            task = by_key[future.key]
+            failed.append((task, result))
+            if len(failed) <= FAILURES_SHOWN:
+                print(f'{chr(10) if bar.enabled else ""}mtd experiments: {_run_name(task)} failed: '
+                      f'{one_line(f"{type(result).__name__}: {result}")}', file=sys.stderr)
+        else:
+            log.write(json.dumps(result) + '\n')
+            log.flush()
+            done[_key(result)] = result
+        bar.advance()
+    return failed
 
 
 def _point_json(point):
@@ -114,13 +199,12 @@ def _key(row):
 
 
 def load_done(out, params):
+    """The runs of `out` already done, keyed by _key; refuses a folder of a grid with other parameters."""
     manifest = out / 'grid.json'
     if manifest.exists():
         old = json.loads(manifest.read_text())
         if old != params:
             raise UsageError(f'{out} holds a grid made with other settings ({old}); use another --out')
-    else:
-        manifest.write_text(json.dumps(params, indent=1))
     done = {}
     path = out / 'runs.jsonl'
     if path.exists():
@@ -131,6 +215,22 @@ def load_done(out, params):
             except (ValueError, KeyError):
                 continue          # a line cut short by an interrupted write
     return done
+
+
+def open_log(out, params):
+    """OUT/runs.jsonl to append to, OUT/grid.json pinning `params`; written only once the runs can start."""
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = out / 'grid.json'
+    if not manifest.exists():
+        manifest.write_text(json.dumps(params, indent=1))
+    path = out / 'runs.jsonl'
+    with open(path, 'ab') as log:
+        if log.tell():
+            with open(path, 'rb') as f:
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b'\n':
+                    log.write(b'\n')     # end a line cut short, so the next run is not glued onto it
+    return open(path, 'a')
 
 
 def aggregate_rows(done, configs, cases, algorithms, points=({},)):
@@ -217,6 +317,9 @@ def write_comparisons(rows, configs, points, paper, out):
 
 
 def main(args):
+    scheduler = getattr(args, 'scheduler', None)
+    if scheduler and args.jobs:
+        raise UsageError("--jobs sizes the local cluster; with --scheduler the cluster's own workers run the runs")
     algorithms = list(args.algorithms or PAPER_ALGORITHMS)
     if args.baselines:
         algorithms += [b for b in BASELINES if b not in algorithms]
@@ -238,7 +341,6 @@ def main(args):
             raise UsageError(f'--paper {exc}') from None
     cases = list(args.cases or CASES)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     params = {'seed': args.seed, 'steps': args.steps, 'warmup': args.warmup}
     if sets:
         params['set'] = [[k, v] for k, v in sets]
@@ -248,17 +350,24 @@ def main(args):
               None if 'warmup' in p else args.warmup)
              for c in configs for p in points for case in cases for a in algorithms for r in range(args.runs)
              if (c, _point_json(p), case, a, r) not in done]
-    jobs = args.jobs or os.cpu_count() or 1
     total = len(configs) * len(points) * len(cases) * len(algorithms) * args.runs
-    print(f'mtd experiments: {total} runs ({total - len(tasks)} already in {out}), {jobs} workers', file=sys.stderr)
-    with open(out / 'runs.jsonl', 'a') as log, Progress(len(tasks), label='grid') as bar:
-        if tasks:
-            with multiprocessing.get_context('fork').Pool(jobs) as pool:
-                for row in pool.imap_unordered(_run_task, tasks, chunksize=2):
-                    log.write(json.dumps(row) + '\n')
-                    log.flush()
-                    done[_key(row)] = row
-                    bar.advance()
+    head = f'mtd experiments: {total} runs ({total - len(tasks)} already in {out})'
+    if tasks:
+        texts = {c: scenarios[c].text for c in configs}
+        with dask_client(scheduler, args.jobs or local_cores()) as client, open_log(out, params) as log:
+            workers = len(client.scheduler_info()['workers'])
+            where = f' at {scheduler}' if scheduler else ''
+            print(f'{head}, {workers} workers{where}', file=sys.stderr)
+            with Progress(len(tasks), label='grid') as bar:
+                failed = run_grid(client, tasks, texts, log, done, bar)
+        if failed:
+            print(f'mtd experiments: {len(failed)} of {len(tasks)} runs failed'
+                  f'{f" (the first {FAILURES_SHOWN} above)" if len(failed) > FAILURES_SHOWN else " (above)"}; '
+                  f'the others are in {out}/runs.jsonl and a rerun retries only the failed; no tables written',
+                  file=sys.stderr)
+            return 1
+    else:
+        print(f'{head}, nothing to run', file=sys.stderr)
     rows = aggregate_rows(done, configs, cases, algorithms, points)
     ceilings = ceiling_rows(configs, points, cases) if getattr(args, 'ceiling', False) else None
     if ceilings:

@@ -1,0 +1,204 @@
+"""`mtd experiments` on Dask: a real `dask scheduler` and two `dask worker` processes, one killed mid-sweep.
+
+Whatever runs the runs (a cluster that loses a worker, the default LocalCluster, one process), every run's
+stored result and the tables must be the same bytes; an interrupted sweep resumes without recomputing a run.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from mtd_bringup import experiments
+
+DASK = str(Path(sys.executable).with_name('dask'))
+GRID = ['--configs', 'standard', '--cases', 'known', '--algorithms', 'parker', 'krishna', '--runs', '2',
+        '--steps', '100', '--warmup', '50', '--set', 'sensor_speed=3,4.5']
+RUNS = 8
+
+
+def mtd_command(out, *args):
+    return [sys.executable, '-m', 'mtd_bringup.cli', 'experiments', '--out', str(out), *GRID, *args]
+
+
+def mtd(out, *args):
+    return subprocess.run(mtd_command(out, *args), capture_output=True, text=True, timeout=300)
+
+
+def lines(out):
+    path = out / 'runs.jsonl'
+    return path.read_text().splitlines() if path.exists() else []
+
+
+def run_keys(out):
+    return [experiments._key(json.loads(line)) for line in lines(out)]
+
+
+def wait_for(condition, seconds, what):
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'no {what} after {seconds} s')
+        time.sleep(0.05)
+
+
+def stop(proc, sig=signal.SIGKILL):
+    """Signal `proc`'s whole session (a dask worker's nanny and its worker process) and reap it."""
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=30)
+
+
+@pytest.fixture(scope='module')
+def reference(tmp_path_factory):
+    """The sweep on one local worker: the bytes every other way of running it must reproduce."""
+    out = tmp_path_factory.mktemp('one') / 'out'
+    proc = mtd(out, '--jobs', '1')
+    assert proc.returncode == 0, proc.stderr
+    (out / 'stdout.txt').write_text(proc.stdout.replace(str(out), 'OUT'))
+    return out
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A `dask scheduler` and two single-threaded `dask worker`s on 127.0.0.1: (address, workers)."""
+    procs = []
+    logs = tmp_path / 'logs'
+    logs.mkdir()
+
+    def start(name, *argv):
+        with open(logs / name, 'w') as log:
+            procs.append(subprocess.Popen([DASK, *argv], stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path,
+                                          start_new_session=True))
+        return procs[-1]
+
+    try:
+        info = tmp_path / 'scheduler.json'
+        start('scheduler', 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
+              '--scheduler-file', str(info))
+        wait_for(lambda: info.exists() and info.stat().st_size, 60, 'scheduler file')
+        address = json.loads(info.read_text())['address']
+        workers = [start(f'worker{i}', 'worker', address, '--nworkers', '1', '--nthreads', '1', '--no-dashboard',
+                         '--local-directory', str(tmp_path / f'w{i}'), '--name', f'w{i}') for i in range(2)]
+        from distributed import Client
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+            yield address, workers, client
+    finally:
+        for proc in reversed(procs):
+            stop(proc)
+
+
+def test_a_worker_killed_mid_sweep_loses_no_run_and_changes_no_digit(cluster, reference, tmp_path):
+    address, workers, client = cluster
+    out = tmp_path / 'cluster'
+    proc = subprocess.Popen(mtd_command(out, '--scheduler', address), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_for(lambda: lines(out) or proc.poll() is not None, 120, 'first run')
+        assert proc.poll() is None and len(lines(out)) < RUNS, 'the sweep ended before a worker could be killed'
+        stop(workers[0])
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, stderr
+    assert f'{RUNS} runs (0 already in {out}), 2 workers at {address}' in stderr
+    keys = run_keys(out)
+    assert len(keys) == RUNS and len(set(keys)) == RUNS
+    # The killed worker was running a run: the scheduler gave it to the other worker.
+    removed = [msg for _, msg in client.get_events('all')
+               if isinstance(msg, dict) and msg.get('action') == 'remove-worker']
+    assert len(removed) == 1 and any(str(k).startswith('mtd-run-') for k in removed[0]['processing-tasks']), removed
+    assert sorted(lines(out)) == sorted(lines(reference))
+    for name in ('table2.csv', 'table2.md', 'ranking.md'):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    assert stdout.replace(str(out), 'OUT') == (reference / 'stdout.txt').read_text()
+
+
+def test_the_default_local_cluster_writes_the_same_bytes(reference, tmp_path):
+    out = tmp_path / 'default'
+    proc = mtd(out)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.count('\n') <= 12 and 'Traceback' not in proc.stderr, proc.stderr
+    assert sorted(lines(out)) == sorted(lines(reference))
+    for name in ('table2.csv', 'table2.md', 'ranking.md'):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+
+
+def test_an_interrupted_sweep_resumes_without_recomputing_a_run(reference, tmp_path):
+    out = tmp_path / 'resume'
+    proc = subprocess.Popen(mtd_command(out, '--jobs', '2'), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        wait_for(lambda: len(lines(out)) >= 2 or proc.poll() is not None, 120, 'two runs')
+        children = psutil.Process(proc.pid).children(recursive=True)
+        assert proc.poll() is None and len(lines(out)) < RUNS, 'the sweep ended before it could be interrupted'
+        os.killpg(proc.pid, signal.SIGINT)                      # Ctrl-C: the whole process group
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            stop(proc)
+    assert proc.returncode == 130, stderr
+    assert stderr.rstrip().endswith('mtd experiments: interrupted') and 'Traceback' not in stderr, stderr
+    _, alive = psutil.wait_procs(children, timeout=15)           # the workers and the resource tracker go too
+    assert len(children) >= 2 and not alive, alive
+    first = lines(out)
+    assert 2 <= len(first) < RUNS and not (out / 'table2.csv').exists()
+
+    again = mtd(out, '--jobs', '1')
+    assert again.returncode == 0, again.stderr
+    assert f'{RUNS} runs ({len(first)} already in {out})' in again.stderr
+    assert lines(out)[:len(first)] == first                      # the finished runs stand as they were
+    keys = run_keys(out)
+    assert len(keys) == RUNS and len(set(keys)) == RUNS          # and none ran twice
+    assert sorted(lines(out)) == sorted(lines(reference))
+    assert (out / 'table2.csv').read_bytes() == (reference / 'table2.csv').read_bytes()
+
+
+def test_a_run_that_raises_is_reported_once_and_the_others_are_kept(tmp_path):
+    import io
+
+    from mtd_bringup.progress import Progress
+    text = experiments.load_scenario('standard').text
+    good = ('standard', '{}', 'known', 'parker', 0, 1, 20, 50)
+    bad = ('standard', '{}', 'known', 'no_such_algorithm', 0, 1, 20, 50)
+    done = {}
+    with experiments.dask_client(jobs=1) as client, open(tmp_path / 'runs.jsonl', 'w') as log:
+        failed = experiments.run_grid(client, [bad, good], {'standard': text}, log, done,
+                                      Progress(2, stream=io.StringIO(), enabled=False))
+    assert [task for task, _ in failed] == [bad]
+    assert list(done) == [('standard', '{}', 'known', 'parker', 0)]
+    assert len((tmp_path / 'runs.jsonl').read_text().splitlines()) == 1
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--scheduler', '127.0.0.1:8786'], 'argument --scheduler: must be tcp://HOST:PORT'),
+    (['--scheduler', 'tcp://127.0.0.1:0'], 'argument --scheduler: must be tcp://HOST:PORT'),
+    (['--scheduler', 'tcp://127.0.0.1:8786', '--jobs', '2'], '--jobs sizes the local cluster'),
+])
+def test_a_bad_scheduler_address_is_one_line_and_exit_2(args, words, tmp_path):
+    proc = mtd(tmp_path / 'out', *args)
+    assert proc.returncode == 2 and proc.stderr.startswith(f'mtd experiments: error: {words}'), proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / 'out').exists()
+
+
+def test_a_scheduler_nobody_runs_is_one_line_within_the_timeout(tmp_path):
+    import socket
+    with socket.socket() as s:                     # a port that was free a moment ago: nothing listens there
+        s.bind(('127.0.0.1', 0))
+        port = s.getsockname()[1]
+    start = time.monotonic()
+    proc = mtd(tmp_path / 'out', '--scheduler', f'tcp://127.0.0.1:{port}')
+    assert time.monotonic() - start < experiments.CONNECT_TIMEOUT + 15
+    assert proc.returncode == 2 and 'cannot connect' in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / 'out').exists()
