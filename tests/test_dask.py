@@ -40,6 +40,12 @@ def run_keys(out):
     return [experiments._key(json.loads(line)) for line in lines(out)]
 
 
+def task_key(row):
+    """The Dask key mtd gave the run of `row` (a line of runs.jsonl of GRID)."""
+    task = (*experiments._key(row), 1, 100, 50)
+    return experiments.task_key(task, experiments.load_scenario(row['config']).text)
+
+
 def wait_for(condition, seconds, what):
     deadline = time.monotonic() + seconds
     while not condition():
@@ -105,7 +111,12 @@ def test_a_worker_killed_mid_sweep_loses_no_run_and_changes_no_digit(cluster, re
     try:
         wait_for(lambda: lines(out) or proc.poll() is not None, 120, 'first run')
         assert proc.poll() is None and len(lines(out)) < RUNS, 'the sweep ended before a worker could be killed'
-        stop(workers[0])
+        # The victim: a worker still holding a stored run's result, if one does (then mtd did not let it go).
+        names = {address: w['name'] for address, w in client.scheduler_info()['workers'].items()}
+        holders = [names[address] for address, keys in client.has_what().items()
+                   if any(str(key).startswith('mtd-run-') for key in keys)]
+        stop(workers[int((holders or ['w0'])[0][1:])])
+        stored = lines(out)
         stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -115,10 +126,12 @@ def test_a_worker_killed_mid_sweep_loses_no_run_and_changes_no_digit(cluster, re
     assert f'{RUNS} runs (0 already in {out}), 2 workers at {address}' in stderr
     keys = run_keys(out)
     assert len(keys) == RUNS and len(set(keys)) == RUNS
-    # The killed worker was running a run: the scheduler gave it to the other worker.
-    removed = [msg for _, msg in client.get_events('all')
-               if isinstance(msg, dict) and msg.get('action') == 'remove-worker']
-    assert len(removed) == 1 and any(str(k).startswith('mtd-run-') for k in removed[0]['processing-tasks']), removed
+    # The killed worker was running a run: the scheduler gave it to the other worker. A run already stored is
+    # not among those it recomputed, though the killed worker had computed it.
+    (removed,) = [msg for _, msg in client.get_events('all')
+                  if isinstance(msg, dict) and msg.get('action') == 'remove-worker']
+    assert any(str(key).startswith('mtd-run-') for key in removed['processing-tasks']), removed
+    assert not set(removed['lost-computed-tasks']) & {task_key(json.loads(line)) for line in stored}, removed
     assert sorted(lines(out)) == sorted(lines(reference))
     for name in ('table2.csv', 'table2.md', 'ranking.md'):
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name

@@ -171,7 +171,6 @@ def run_grid(client, tasks, texts, log, done, bar):
     """
     from distributed import as_completed
     by_key = {task_key(task, texts[task[0]]): task for task in tasks}
-    # Only as_completed holds the futures, so each result is let go once written.
     completed = as_completed([client.submit(run_task, task, texts[task[0]], key=key, retries=0)
                               for key, task in by_key.items()], client.loop, with_results=True, raise_errors=False)
     failed = []
@@ -186,6 +185,7 @@ def run_grid(client, tasks, texts, log, done, bar):
             log.write(json.dumps(result) + '\n')
             log.flush()
             done[_key(result)] = result
+        future.release()        # stored: the cluster may forget it, and a worker lost later is not asked to redo it
         bar.advance()
     return failed
 
