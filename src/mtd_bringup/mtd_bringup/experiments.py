@@ -142,6 +142,7 @@ def dask_client(scheduler=None, jobs=None):
     """A Client of the cluster at `scheduler`, or of a fresh LocalCluster of `jobs` single-threaded processes."""
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -151,10 +152,13 @@ def dask_client(scheduler=None, jobs=None):
         with client:
             yield client
         return
-    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR, preload=['mtd_bringup.dask_worker'])
-    with cluster, Client(cluster, set_as_default=False) as client:
-        yield client
+    # Workers forked from one server that imported Dask and numpy start in a fraction of the time of each
+    # importing them itself (spawn, Dask's default): seconds on a small grid.
+    with dask.config.set({'distributed.worker.multiprocessing-method': 'forkserver'}):
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, preload=['mtd_bringup.dask_worker'])
+        with cluster, Client(cluster, set_as_default=False) as client:
+            yield client
 
 
 def _run_name(task):
