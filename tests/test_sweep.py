@@ -136,3 +136,12 @@ def test_a_set_warmup_takes_the_place_of_the_warmup_flag(tmp_path):
     runs = {r['set']['warmup']: r for r in map(json.loads, (tmp_path / 'w' / 'runs.jsonl').read_text().splitlines())}
     assert runs[0]['empty_steps'] > 0            # an empty area at first: the flag's 600 was not used
     assert runs[400]['empty_steps'] == 0
+
+
+def test_a_grid_with_no_target_in_the_area_is_one_line_and_exit_2(tmp_path):
+    proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', 'experiments', '--configs', 'standard', '--runs', '1',
+                           '--steps', '10', '--warmup', '0', '--jobs', '1', '--out', str(tmp_path / 'grid')],
+                          capture_output=True, text=True, timeout=300)
+    errors = [line for line in proc.stderr.splitlines() if 'error' in line]
+    assert proc.returncode == 2 and len(errors) == 1 and 'no run of some cell had a target' in errors[0], proc.stderr
+    assert 'Traceback' not in proc.stderr

@@ -372,7 +372,11 @@ def main(args):
             return 1
     else:
         print(f'{head}, nothing to run', file=sys.stderr)
-    rows = aggregate_rows(done, configs, cases, algorithms, points)
+    try:
+        rows = aggregate_rows(done, configs, cases, algorithms, points)
+    except ValueError:          # metrics.aggregate: no run of a cell had a target in the area
+        raise UsageError(f'no run of some cell had a target in the area in {args.steps} steps after a warm-up of '
+                         f'{args.warmup}: nothing to average (a longer --warmup lets targets enter)') from None
     ceilings = ceiling_rows(configs, points, cases) if getattr(args, 'ceiling', False) else None
     if ceilings:
         write_csv([{'config': c, 'set': p, 'case': case, **row} for (c, p, case), row in ceilings.items()],
