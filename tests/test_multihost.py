@@ -89,8 +89,13 @@ def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every
     result = json.loads(out)
     lost = result['degraded'][0]
     assert code == 3 and 'degraded: not a whole run' in err, err
-    assert [d['sensor'] for d in lost] == [3, 4] and lost[0]['step'] == lost[1]['step'] > WARMUP, lost
-    assert all('no command within 2.0 s' in d['reason'] for d in lost)
+    # Lost by one timeout: a cut in the middle of a step lets one answer it and fall silent after.
+    assert [d['sensor'] for d in lost] == [3, 4] and abs(lost[0]['step'] - lost[1]['step']) <= 1, lost
+    assert min(d['step'] for d in lost) > WARMUP
+    first, later = sorted(lost, key=lambda d: d['step'])
+    assert 'no command within 2.0 s' in first['reason'], lost
+    later_says = 'no command within 2.0 s' if later['step'] == first['step'] else 'silent for'
+    assert later_says in later['reason'], lost
     assert b_code == 0, b_err
     # The healthy agents' traffic is metered exactly: one peer message and one command a step each.
     metered = {(row['class'], row['sender']): row['messages'] for row in result['bandwidth'][0]}

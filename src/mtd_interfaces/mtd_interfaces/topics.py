@@ -100,7 +100,7 @@ TABLE = (
     (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove', 'every sensor pose'),
     (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove', 'sensors, FOV polygons, targets, obstacles'),
     (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'agents, evaluator', 'run events as JSON: start, agent timeouts, end'),
-    (JOIN, 'std_msgs/msg/String', 'LOCKSTEP', 'agents', 'world', "an agent's sealed 'ready' (JSON), once it can answer"),
+    (JOIN, 'std_msgs/msg/String', 'LOCKSTEP', 'agents', 'world', "an agent's sealed 'ready' (JSON), once it can answer, then a counted 'alive' beacon twice a second"),
 )
 
 PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}

@@ -42,6 +42,8 @@ from mtd_interfaces.node_main import run_node
 
 #: How long an agent waits for the world's first message: the world waits up to 120 s for its agents.
 FIRST_CONTACT_S = 180.0
+#: How often an agent says it is alive (the world's ALIVE_PERIOD_S).
+ALIVE_PERIOD_S = 0.5
 
 
 class SensorAgent(Node):
@@ -107,8 +109,16 @@ class SensorAgent(Node):
         # Ready: the world starts once every agent has said so under the run key (a stranger's
         # publisher on this command topic must not look like this agent).
         self.join_pub = lockstep_pub(String, topics.JOIN)
-        hello = json.dumps({'event': 'join', 'sensor': self.sensor_id})
-        self.join_pub.publish(String(data=self.key.seal_event(hello, self.name, topics.JOIN)))
+        self.said = 0
+        self.say('join')
+        self.alive_timer = self.create_timer(ALIVE_PERIOD_S, lambda: self.say('alive'),
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def say(self, event):
+        """'join' once, then 'alive' twice a second: the world tells a cut agent from a busy one by them."""
+        self.said += 1                        # counted, so a replayed beacon is told from a new one
+        text = json.dumps({'event': event, 'sensor': self.sensor_id, 'count': self.said})
+        self.join_pub.publish(String(data=self.key.seal_event(text, self.name, topics.JOIN)))
         self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
 
     def open(self, data, topic, sender=auth.WORLD):

@@ -79,6 +79,8 @@ class WorldNode(Node):
         self.histogram_sub = lockstep_sub(UInt32MultiArray, topics.HISTOGRAM, self.on_histogram, raw=True)
         self.join_sub = lockstep_sub(String, topics.JOIN, self.on_join)
         self.joined = set()
+        self.alive_at = {}
+        self.said = {}
         obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
         self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
         self.step_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
@@ -143,10 +145,11 @@ class WorldNode(Node):
         self.publish_step()
 
     def on_join(self, msg):
-        """An agent's sealed 'ready': it has built its algorithm and made its publishers."""
+        """An agent's sealed 'ready' (it has built its algorithm and made its publishers), then its beacons."""
         try:
             claimed, text = self.key.open_event_from(msg.data, None, topics.JOIN)
-            sensor = convert.decode_event(String(data=text)).get('sensor')
+            said = convert.decode_event(String(data=text))
+            sensor, count = said.get('sensor'), said.get('count')
         except auth.SealError as exc:
             self.dropped.add(topics.JOIN, exc.sender, exc.kind, str(exc))
             return
@@ -156,7 +159,12 @@ class WorldNode(Node):
         if not isinstance(sensor, int) or claimed != auth.sensor_name(sensor):
             self.dropped.add(topics.JOIN, claimed, auth.WRONG_SENDER, f'sealed by {claimed}, speaks for {sensor}')
             return
+        if not isinstance(count, int) or count <= self.said.get(sensor, 0):
+            self.dropped.add(topics.JOIN, claimed, auth.STALE, f'beacon {count} after {self.said.get(sensor)}')
+            return
+        self.said[sensor] = count
         self.joined.add(sensor)
+        self.alive_at[sensor] = time.monotonic()
 
     def publish_step(self):
         self.commands = {}
@@ -221,6 +229,21 @@ class WorldNode(Node):
         self.advance()
 
     def time_out(self):
+        """Declare dead every agent silent this step, and with them those gone silent since they answered.
+
+        A link cut in the middle of a step leaves some agents' commands in and
+        others' not; the ones that answered then fall silent too. Their alive
+        beacons (/mtd/join, every ALIVE_PERIOD_S) tell, so all the agents of
+        a cut host are declared dead by one timeout, not one timeout each:
+        those that answered this step from the next step on.
+        """
+        now = time.monotonic()
+        for i in sorted(set(self.commands) & self.live):
+            if now - self.alive_at.get(i, now) > 3 * ALIVE_PERIOD_S:
+                self.report('timeout', sensor=i, step=self.world.step_index + 1,
+                            reason=f'silent for {now - self.alive_at[i]:.1f} s after answering step {self.world.step_index}')
+                self.get_logger().error(f'sensor {i} went silent after step {self.world.step_index}: stationary from now on')
+                self.live.discard(i)
         for i in sorted(self.live - set(self.commands)):
             reason = f'no command within {self.agent_timeout} s'
             forged = sum(n for (topic, _, kind), n in self.dropped.counts.items()
@@ -261,6 +284,10 @@ class WorldNode(Node):
         msg = convert.event_msg(event, **fields)
         msg.data = self.key.seal_event(msg.data)
         self.events_pub.publish(msg)
+
+
+#: How often an agent says it is alive on /mtd/join (the agent's ALIVE_PERIOD_S, the same value).
+ALIVE_PERIOD_S = 0.5
 
 
 def run_description(scenario, case, algorithm, seed, run, steps, warmup):
