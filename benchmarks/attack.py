@@ -20,7 +20,6 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 ATTACKS = ('commands', 'histograms', 'peers', 'events', 'flood', 'replay', 'fake-seals')
 FLOOD = 10_000
@@ -134,7 +133,6 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
 
 def table():
     """Launch a clean and an attacked run; print what the stranger sent and what each run reported."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'mtd_bringup'))
     from mtd_bringup.launch import launch_run
     from mtd_bringup.processes import isolated_env
     from mtd_core.scenario import load_scenario, resolve_path
@@ -151,6 +149,7 @@ def table():
                                              '--seconds', '600'], env=isolated_env(domain_id),
                                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True))
         attacked = launch_run(scenario, path, case, algorithm, 7, 0, 300, 100, None, on_start=start)
+        out = ''
         for p in started:
             p.send_signal(2)
             out, _ = p.communicate(timeout=30)

@@ -293,9 +293,9 @@ class Evaluator(Node):
         return [out[s] for s in sorted(out)]
 
     def dropped_rows(self):
-        """What this node dropped, and what the world did on the topic only it reads (the histogram)."""
+        """What this node dropped, and what the world did on the topics only it reads (histogram, join)."""
         world = [dict(row, node='world') for row in (self.end or {}).get('dropped', [])
-                 if isinstance(row, dict) and row.get('topic') == topics.HISTOGRAM]
+                 if isinstance(row, dict) and row.get('topic') in (topics.HISTOGRAM, topics.JOIN)]
         return [dict(row, node='evaluator') for row in self.dropped.rows()] + world
 
     def dead(self):
