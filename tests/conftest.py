@@ -12,7 +12,9 @@ from mtd_bringup.processes import DomainLease, clean_shared_memory
 # single examples slow now and then; each test bounds its own time where a hang is what it looks for.
 _FUZZ = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
              print_blob=True)
-settings.register_profile('bounded', max_examples=60, **_FUZZ)
+# `make test` (and so CI) draws the same examples every time, so a red run is a change's doing, not the
+# luck of the draw; the nightly profile draws new ones and is where new failures are looked for.
+settings.register_profile('bounded', max_examples=60, derandomize=True, **_FUZZ)
 settings.register_profile('nightly', max_examples=5000, **_FUZZ)
 settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'bounded'))
 

@@ -82,6 +82,8 @@ def _set(data, dotted, value):
     parts = dotted.split('.')
     for part in parts[:-1]:
         if isinstance(node, list):
+            if not part.isdigit():        # an earlier change made this field a list: no such sub-field
+                return
             index = int(part)
             if index >= len(node):
                 return
