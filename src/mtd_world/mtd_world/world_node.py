@@ -111,7 +111,7 @@ class WorldNode(Node):
             self.time_out()
 
     def wait_for_graph(self):
-        """Start once every agent and the evaluator are matched.
+        """Start once every agent has joined (its sealed ready on /mtd/join) and it and the evaluator are matched.
 
         An agent missing after `startup_timeout` is reported as never joined
         and the run goes on without it. The evaluator is waited for as long as
