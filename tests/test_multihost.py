@@ -46,6 +46,15 @@ def _three_hosts(net, key, domain, discovery, *extra, steps=STEPS):
             _part(c, 'agent:3-4', key, domain, discovery, *extra, steps=steps))
 
 
+def _assert_whole_and_equal_to_sim(head, agents):
+    """The head host's run is whole (every part exited 0, no sensor lost) and its k equals `mtd sim`'s."""
+    code, out, err = head
+    assert code == 0 and all(c == 0 for c, _, _ in agents), (err, agents)
+    result = json.loads(out)
+    assert result['degraded'] == [[]] and result['dead'] == [[]]
+    np.testing.assert_allclose(result['k'], _sim_k(), atol=1e-9)
+
+
 def _finish(procs, timeout):
     outs = []
     for proc in procs:
@@ -57,11 +66,8 @@ def _finish(procs, timeout):
 def test_three_hosts_on_one_subnet_equal_the_in_process_run(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
     with netns.Network(3) as net:
-        (code, out, err), *agents = _finish(_three_hosts(net, key, domain, 'subnet'), 300)
-    assert code == 0 and all(c == 0 for c, _, _ in agents), (err, agents)
-    result = json.loads(out)
-    assert result['degraded'] == [[]] and result['dead'] == [[]]
-    np.testing.assert_allclose(result['k'], _sim_k(), atol=1e-9)
+        head, *agents = _finish(_three_hosts(net, key, domain, 'subnet'), 300)
+    _assert_whole_and_equal_to_sim(head, agents)
 
 
 def test_two_subnets_through_a_router_with_the_discovery_server_equal_the_in_process_run(tmp_path, domain):
@@ -71,10 +77,9 @@ def test_two_subnets_through_a_router_with_the_discovery_server_equal_the_in_pro
         server = a.popen([sys.executable, '-m', 'mtd_bringup.cli', 'discovery-server', '--listen', a.address],
                          env=netns.dds_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         assert 'server 0 on' in server.stdout.readline()
-        (code, out, err), *agents = _finish(_three_hosts(net, key, domain, f'server={a.address}:11811'), 300)
+        head, *agents = _finish(_three_hosts(net, key, domain, f'server={a.address}:11811'), 300)
         netns.stop(server)
-    assert code == 0 and all(c == 0 for c, _, _ in agents), (err, agents)
-    np.testing.assert_allclose(json.loads(out)['k'], _sim_k(), atol=1e-9)
+    _assert_whole_and_equal_to_sim(head, agents)
 
 
 def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every_process_exits(tmp_path, domain):
@@ -109,11 +114,8 @@ def test_ten_percent_loss_each_way_changes_no_number_and_kills_no_agent(tmp_path
     with netns.Network(3) as net:
         for host in net.hosts:
             host.loss(0.1)
-        (code, out, err), *agents = _finish(_three_hosts(net, key, domain, 'subnet'), 600)
-    assert code == 0 and all(c == 0 for c, _, _ in agents), (err, agents)
-    result = json.loads(out)
-    assert result['dead'] == [[]] and result['degraded'] == [[]]
-    np.testing.assert_allclose(result['k'], _sim_k(), atol=1e-9)
+        head, *agents = _finish(_three_hosts(net, key, domain, 'subnet'), 600)
+    _assert_whole_and_equal_to_sim(head, agents)
 
 
 def test_a_localhost_discovery_range_across_hosts_is_a_one_line_failure_not_a_result(tmp_path, domain):
