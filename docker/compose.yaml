@@ -104,7 +104,7 @@ services:
       -p warmup:=${MTD_WARMUP:--1}
       -p summary_path:=/ws/runs/${MTD_SCENARIO:-standard}-${MTD_CASE:-known}-${MTD_ALGORITHM:-sj}-seed${MTD_SEED:-1}-run${MTD_RUN:-0}.json
       -p bag_path:=/ws/runs/${MTD_SCENARIO:-standard}-${MTD_CASE:-known}-${MTD_ALGORITHM:-sj}-seed${MTD_SEED:-1}-run${MTD_RUN:-0}.mcap
-      -p use_sim_time:=true
+      -p use_sim_time:=false
       -p startup_timeout:=${MTD_STARTUP_TIMEOUT:-120.0} -p world_timeout:=${MTD_WORLD_TIMEOUT:-15.0}
       -p run_key_file:=/run/mtd/run.key
 

@@ -1,11 +1,15 @@
 """The evaluator's own bookkeeping, on a real node in this process (its leased domain): messages it never heard."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import rclpy
 
 from mtd_bringup.launch import degraded_lines
+from mtd_core.engine import world_rng
 from mtd_core.packets import PeerMessage
+from mtd_core.world import World
 from mtd_evaluator.evaluator_node import Evaluator
 from mtd_interfaces import auth, convert, topics
 
@@ -27,14 +31,20 @@ def evaluator(tmp_path):
 
 
 def _send_all(node, skip=()):
-    """Every command and peer message of a whole run, as the agents send them, but those in `skip`."""
+    """Every step record and peer message of a whole run, as the world and the agents send them, less `skip`.
+
+    A skipped command is one the world's record of that step does not hold.
+    """
+    world = World(node.scenario, 'known', world_rng(1, 0))
     for step in range(WARMUP, WARMUP + STEPS):
+        snapshot = dataclasses.replace(world.observe(), step=step)
+        commands = {i: np.array([1.0, 0.0]) for i in range(node.n) if ('cmd', i, step) not in skip}
+        node.take(topics.STEP, auth.WORLD, convert.step_record(snapshot, commands, tuple(range(node.n))))
         for i in range(node.n):
-            if ('cmd', i, step) not in skip:
-                node.take(topics.command_topic(i), auth.sensor_name(i), convert.command_msg(step, i, (1.0, 0.0)))
             if ('peer', i, step) not in skip:
                 message = PeerMessage(sensor_id=i, step=step, position=(1.0, 2.0))
                 node.take(topics.PEERS, auth.sensor_name(i), convert.peer_cloud(message))
+        world.advance(np.zeros((node.n, 2)))
 
 
 def test_a_whole_run_misses_nothing(evaluator):
@@ -65,4 +75,29 @@ def test_the_meter_counts_what_was_taken(evaluator):
     _send_all(evaluator, skip={('peer', 0, WARMUP)})
     rows = {(r['topic'], r['sender']): r['messages'] for r in evaluator.meter.rows(STEPS, 0.3)}
     assert rows[(topics.PEERS, 0)] == STEPS - 1 and rows[(topics.command_topic(0), 0)] == STEPS
-    assert np.isclose(sum(r['messages'] for r in evaluator.meter.rows(STEPS, 0.3)), 2 * 5 * STEPS - 1)
+    assert rows[(topics.observation_topic(0), 0)] == STEPS
+    assert np.isclose(sum(r['messages'] for r in evaluator.meter.rows(STEPS, 0.3)), 3 * 5 * STEPS - 1)
+
+
+def test_the_meter_charges_each_observation_and_command_the_bytes_the_world_and_the_agents_sent(evaluator):
+    """The step record stands for 2 S messages; the meter charges each the size of the bytes that travelled."""
+    world = World(evaluator.scenario, 'known', world_rng(1, 0))
+    snapshot = dataclasses.replace(world.observe(), step=WARMUP)
+    commands = {i: np.array([0.5 * i, -1.0]) for i in range(evaluator.n)}
+    evaluator.take(topics.STEP, auth.WORLD, convert.step_record(snapshot, commands, (0, 2)))
+    sent = convert.observation_messages(snapshot, (0, 2)) + [
+        (topics.command_topic(i), convert.command_msg(WARMUP, i, commands[i])) for i in range(evaluator.n)]
+    tallies = {topic: tally.bytes for (_, topic, _), tally in evaluator.meter.tallies.items()}
+    assert tallies == {topic: len(data) for topic, data in sent}
+    assert evaluator.counts[WARMUP].tolist() == snapshot.detection_counts().tolist()
+
+
+def test_a_step_record_that_lies_about_what_it_holds_is_dropped_as_malformed(evaluator):
+    world = World(evaluator.scenario, 'known', world_rng(1, 0))
+    snapshot = dataclasses.replace(world.observe(), step=WARMUP)
+    fewer_sensors = dataclasses.replace(snapshot, sensors=snapshot.sensors[:3], seen=snapshot.seen[:3])
+    with pytest.raises(convert.MessageError, match='sensors 0..4'):
+        evaluator.take(topics.STEP, auth.WORLD, convert.step_record(fewer_sensors, {}, ()))
+    with pytest.raises(convert.MessageError, match='a sensor twice or one the run does not have'):
+        evaluator.take(topics.STEP, auth.WORLD, convert.step_record(snapshot, {7: np.zeros(2)}, ()))
+    assert evaluator.counts == {}

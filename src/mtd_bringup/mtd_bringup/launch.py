@@ -53,14 +53,14 @@ def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
     agent timeouts. The evaluator joins the lockstep without a missing agent
     when the world gives up on it, not later.
     """
-    # Only the evaluator reads sim time (the bag's log times); an agent's timers run on the steady clock,
-    # and a /clock subscription would be one more delivery per agent and step.
+    # No node reads sim time: the nodes' timers run on the steady clock, the bag's log times come from the
+    # world's step records, and a /clock subscription would be one more delivery per node and step.
     common = {'scenario': scenario_path, 'seed': seed, 'run': run, 'use_sim_time': False,
               'run_key_file': str(key_path)}
     world_timeout = 3 * agent_timeout
     world = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
              'agent_timeout': agent_timeout, 'startup_timeout': startup_timeout}
-    evaluator = {**common, 'use_sim_time': True, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
+    evaluator = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
                  'summary_path': str(summary_path), 'bag_path': str(bag_path or ''), 'world_timeout': world_timeout,
                  'startup_timeout': startup_timeout}
     out = [('world', 'mtd_world', 'world', 'mtd_world', world),

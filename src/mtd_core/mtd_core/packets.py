@@ -18,6 +18,8 @@ import dataclasses
 import numpy as np
 
 KIND_SELF, KIND_TARGET, KIND_PLAN, KIND_LIVE = 0, 1, 2, 3
+#: Rows only the world's step record holds (`mtd_interfaces.convert.step_record`).
+KIND_SEEN, KIND_COMMAND = 4, 5
 
 #: (name, PointField datatype, byte offset): INT32 = 5, FLOAT64 = 8.
 ROW_FIELDS = (('kind', 5, 0), ('id', 5, 4), ('x', 8, 8), ('y', 8, 16), ('vx', 8, 24), ('vy', 8, 32))

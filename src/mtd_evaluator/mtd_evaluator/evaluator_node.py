@@ -1,10 +1,14 @@
 """The evaluator: the k-histogram of every step, the bandwidth of every agent topic, the bag.
 
-It hears what the world publishes (ground truth and each sensor's
-observation), counts for each target how many sensors see it, publishes
-that histogram (which also tells the world the step is evaluated), meters
-the serialized bytes agents send, and records every topic to one MCAP bag.
-At the end of the run it writes a JSON summary for the launcher.
+It hears the world's record of each step taken (the ground truth, what
+each sensor saw, the commands applied), counts for each target how many
+sensors see it, publishes that histogram (which also tells the world the
+step is evaluated), meters the bytes of every agent topic, and records
+the run to one MCAP bag. The observations and commands of a step are
+rebuilt from its record by the converters that built them (so the bag and
+the meter get the bytes that travelled) instead of being heard: 2 S
+deliveries a step fewer. Peer messages are heard. At the end of the run it
+writes a JSON summary for the launcher.
 
 It takes only messages sealed under the run key by the sender their topic
 allows (`auth`), each step of each sender once: a stranger's message, a
@@ -24,7 +28,6 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from std_msgs.msg import String, UInt32MultiArray
 
-from mtd_core import metrics
 from mtd_core.algorithms import REGISTRY
 from mtd_core.scenario import load_scenario
 from mtd_interfaces import auth, convert, topics
@@ -45,6 +48,7 @@ class Evaluator(Node):
         self.startup_timeout = self.declare_parameter('startup_timeout', 100.0).value
         self.drain_timeout = self.declare_parameter('drain_timeout', 2.0).value
         self.world_timeout = self.declare_parameter('world_timeout', 15.0).value
+        self.marker_period = self.declare_parameter('marker_period', 10).value
         self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         run_info = {'case': self.declare_parameter('case', 'known').value,
                     'algorithm': self.declare_parameter('algorithm', '').value,
@@ -61,7 +65,6 @@ class Evaluator(Node):
             self.recorder = RunRecorder(bag_path, self.scenario, {**run_info, 'steps': self.steps, 'warmup': self.warmup})
         self.meter = BandwidthMeter()
         self.counts = {}
-        self.counter = metrics.StepCounter(self.n)
         self.events = []
         self.dropped = auth.DropCounter(self.get_logger())
         self.heard = {}              # (topic, sender) -> the last step taken from it
@@ -69,6 +72,8 @@ class Evaluator(Node):
         self.shares = bool(REGISTRY[run_info['algorithm']].shares) if run_info['algorithm'] in REGISTRY else True
         self.last_heard = {}
         self.expected_writers = self.run_writers()
+        self.sensor_of = {**{topics.observation_topic(i): (topics.WORLD_TO_AGENT, i) for i in range(self.n)},
+                          **{topics.command_topic(i): (topics.AGENT_TO_WORLD, i) for i in range(self.n)}}
         self.graph_watched = -1.0
         self.end = None
         self.aborted = None
@@ -79,10 +84,9 @@ class Evaluator(Node):
         # A watchdog in wall time: on sim time it would wait for /clock, which waits for this node.
         self.timer = self.create_timer(0.1, self.on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.histogram_pub = None
-        self.graph = [g for g in topics.graph(self.n, readers=True) if g[0] not in (topics.HISTOGRAM, topics.JOIN)]
-        sensor_of = {topics.command_topic(i): i for i in range(self.n)}
-        self.subs = [self.create_subscription(topics.message_class(msg_type), topic,
-                                              partial(self.on_raw, topic, sensor_of.get(topic)),
+        heard = (topics.STEP, topics.PEERS, topics.EVENTS, topics.OBSTACLES)
+        self.graph = [g for g in topics.graph(self.n, readers=True) if g[0] in heard]
+        self.subs = [self.create_subscription(topics.message_class(msg_type), topic, partial(self.on_raw, topic),
                                               profile, raw=True, event_callbacks=topics.QUIET_SUB)
                      for topic, msg_type, profile in self.graph]
 
@@ -97,7 +101,7 @@ class Evaluator(Node):
 
     def run_writers(self):
         """How many writers each sealed topic has in a whole run: the world, the agents, this node."""
-        writers = {topic: 1 for topic in (topics.TARGETS, topics.EVENTS, topics.OBSTACLES, topics.HISTOGRAM)}
+        writers = {topic: 1 for topic in (topics.TARGETS, topics.STEP, topics.EVENTS, topics.OBSTACLES, topics.HISTOGRAM)}
         for i in range(self.n):
             writers[topics.observation_topic(i)] = writers[topics.command_topic(i)] = 1
         writers[topics.PEERS] = self.n if self.shares else 0
@@ -120,13 +124,13 @@ class Evaluator(Node):
                 self.intruders[topic] = names
 
     def join_when_ready(self):
-        """Offer the histogram (which the world waits for) only once every agent's publishers are matched.
+        """Offer the histogram (which the world waits for) only once the world and every sharing agent are matched.
 
-        Until then an agent's first messages could miss the recorder and the
-        meter; after `startup_timeout` it joins anyway, with what it has.
+        Until then an agent's first peer messages could miss the recorder and
+        the meter; after `startup_timeout` it joins anyway, with what it has.
         """
         subs = {topic: sub for sub, (topic, _, _) in zip(self.subs, self.graph)}
-        ready = all(subs[topics.command_topic(i)].get_publisher_count() >= 1 for i in range(self.n))
+        ready = subs[topics.STEP].get_publisher_count() >= 1
         if self.shares:
             ready = ready and subs[topics.PEERS].get_publisher_count() >= self.n
         waited = time.monotonic() - self.started
@@ -135,16 +139,8 @@ class Evaluator(Node):
             self.histogram_pub = self.create_publisher(UInt32MultiArray, topics.HISTOGRAM, topics.LOCKSTEP,
                                                        event_callbacks=topics.QUIET_PUB)
 
-    def on_raw(self, topic, sensor, data):
-        """Every message of the graph, raw; `sensor` is the sensor a command topic belongs to.
-
-        The views (/clock, poses, markers) carry no seal (viewers read their
-        frame_id) and are recorded as they come; nothing counted reads them.
-        """
-        if topic not in self.expected_writers:
-            if self.recorder is not None:
-                self.recorder.write_view(topic, data)
-            return
+    def on_raw(self, topic, data):
+        """Every message of the topics this node reads, raw, its seal still on."""
         claimed = '?'
         try:
             if topic == topics.EVENTS:
@@ -153,8 +149,7 @@ class Evaluator(Node):
                 self.on_event(String(data=text))
                 self.record(topic, serialize_message(String(data=text)))
                 return
-            expected = auth.WORLD if sensor is None else auth.sensor_name(sensor)
-            claimed, inner = self.key.open(data, topic, sender=None if topic == topics.PEERS else expected)
+            claimed, inner = self.key.open(data, topic, sender=None if topic == topics.PEERS else auth.WORLD)
             if claimed == auth.WORLD and topic != topics.OBSTACLES:   # the map is latched: no sign of life
                 self.heard_world = time.monotonic()
             self.take(topic, claimed, inner)
@@ -178,34 +173,16 @@ class Evaluator(Node):
         engine charges its rows: the seal adds the same few dozen bytes to
         every message of every algorithm (docs/security.md).
         """
-        wire_size = len(data)
-        if topic == topics.TARGETS:
-            step, targets = convert.decode_targets(data)
-            if self.once(topic, sender, step):
-                self.record(topic, data, step)
-                self.evaluate(self.counter.add_truth(step, targets))
-        elif topic.endswith('/observation'):
-            step, sensor, _, targets, _ = convert.decode_observation(data)
-            if topic != topics.observation_topic(sensor):
-                raise convert.MessageError(f'an observation of sensor {sensor}')
-            if self.once(topic, sender, step):
-                self.meter.add(topics.WORLD_TO_AGENT, topic, sensor, wire_size)
-                self.record(topic, data, step)
-                self.evaluate(self.counter.add_observation(step, sensor, targets[:, 0]))
-        elif topic.endswith('/cmd'):
-            step, _ = convert.decode_command(data)
-            if self.once(topic, sender, step):
-                sensor = int(sender.removeprefix('sensor_'))
-                self.meter.add(topics.AGENT_TO_WORLD, topic, sensor, wire_size)
-                self.record(topic, data, step)
-                self.last_heard[('cmd', sensor)] = step
-                self.finish_when_drained()
+        if topic == topics.STEP:
+            snapshot, commands, answered_last = convert.decode_step_record(data, self.n)
+            if self.once(topic, sender, snapshot.step):
+                self.take_step(snapshot, commands, answered_last)
         elif topic == topics.PEERS:
             message = convert.decode_peer(data)
             if sender != auth.sensor_name(message.sensor_id) or not 0 <= message.sensor_id < self.n:
                 raise auth.SealError(auth.WRONG_SENDER, f'sealed by {sender}, speaks for {message.sensor_id}', sender)
             if self.once(topic, sender, message.step):
-                self.meter.add(topics.AGENT_TO_AGENT, topic, message.sensor_id, wire_size)
+                self.meter.add(topics.AGENT_TO_AGENT, topic, message.sensor_id, len(data))
                 self.record(topic, data, message.step)
                 self.last_heard[('peer', message.sensor_id)] = message.step
                 self.finish_when_drained()
@@ -213,15 +190,30 @@ class Evaluator(Node):
             if self.once(topic, sender, 0):
                 self.record(topic, data, self.warmup)
 
+    def take_step(self, snapshot, commands, answered_last):
+        """A step record: the observations and commands it stands for metered (and recorded), its histogram out."""
+        step = snapshot.step
+        if self.recorder is not None:
+            messages = convert.record_messages(snapshot, commands, answered_last, self.scenario, self.marker_period)
+        else:
+            messages = convert.observation_messages(snapshot, answered_last) + convert.command_messages(step, commands)
+        sensor_of = self.sensor_of
+        for topic, msg in messages:
+            if topic in sensor_of:
+                kind, sensor = sensor_of[topic]
+                self.meter.add(kind, topic, sensor, len(msg))
+            self.record(topic, msg if isinstance(msg, bytes) else serialize_message(msg), step)
+        for i in commands:
+            self.last_heard[('cmd', i)] = step
+        self.evaluate(step, snapshot.detection_counts())
+        self.finish_when_drained()
+
     def record(self, topic, data, step=None):
         if self.recorder is not None:
             self.recorder.write_step(topic, data, step)
 
-    def evaluate(self, counted):
-        """Publish, record and keep the histogram of a step the counter completed (None: not yet)."""
-        if counted is None:
-            return
-        step, counts = counted.step, counted.counts
+    def evaluate(self, step, counts):
+        """Publish, record and keep the histogram of a step."""
         data = serialize_message(convert.histogram_msg(step, counts))
         if self.histogram_pub is not None:
             self.histogram_pub.publish(self.key.seal(data, topics.HISTOGRAM, auth.EVALUATOR, at=auth.FIRST_LABEL_AT))
@@ -278,7 +270,7 @@ class Evaluator(Node):
         last = self.warmup + self.steps - 1
         live = set(range(self.n)) - self.dead()
         kinds = ('cmd', 'peer') if self.shares else ('cmd',)
-        drained = all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
+        drained = last in self.counts and all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
         if (drained and self.end is not None) or time.monotonic() - self.over_since > self.drain_timeout:
             self.finish()
 

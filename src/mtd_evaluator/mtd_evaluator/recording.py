@@ -11,7 +11,7 @@ what was still on its way to it: about 1 s in all.
 
 from rclpy.serialization import serialize_message
 
-from mtd_interfaces import cdr, convert, topics
+from mtd_interfaces import convert, topics
 from mtd_interfaces.bag import BagWriter
 
 
@@ -29,22 +29,17 @@ class RunRecorder:
         self.last_flushed_step = self.step
 
     def write_step(self, topic, data, step=None):
-        """A message of the run, logged at its step, never later than the ground truth being recorded.
+        """A message of the run, logged at its step, at most one step after the ground truth being recorded.
 
-        The ground truth's step moves the recorder's clock; anything else
-        (a message with no step, or a view whose stamp nobody vouches for)
-        is logged at that clock.
+        The ground truth's step moves the recorder's clock; the agents may
+        already send messages of the step after it (they decide step t + 1
+        while the record of t is on its way), never later ones. A message
+        with no step is logged at that clock.
         """
         if topic == topics.TARGETS and step is not None:
             self.step = max(self.step, step)
-        at = self.step if step is None else min(step, self.step)
+        at = self.step if step is None else min(step, self.step + 1)
         self.write_raw(topic, data, at * topics.STEP_NS)
-
-    def write_view(self, topic, data):
-        """A view (/clock, poses, markers): unsealed, so its stamp only places it within a step of the truth."""
-        ns = cdr.read_stamp_ns(data, cdr.FIRST_MARKER_STAMP_AT if topic == topics.MARKERS else cdr.STAMP_AT)
-        step = self.step if ns is None or ns % topics.STEP_NS else ns // topics.STEP_NS
-        self.write_raw(topic, data, min(max(step, self.step), self.step + 1) * topics.STEP_NS)
 
     def write_raw(self, topic, data, log_time_ns=None):
         if topic not in self.types:
@@ -95,12 +90,11 @@ class InProcessRecording:
     def on_step(self, snap, commands, messages):
         t, rec = snap.step, self.recorder
         ns = t * topics.STEP_NS
-        for topic, msg in convert.step_messages(snap, self.answered_last, self.scenario, self.marker_period):
+        for topic, msg in convert.record_messages(snap, dict(enumerate(commands)), self.answered_last, self.scenario,
+                                                  self.marker_period):
             rec.write(topic, msg, ns)
         for message in messages:
             rec.write(topics.PEERS, convert.peer_cloud(message), ns)
-        for i, displacement in enumerate(commands):
-            rec.write(topics.command_topic(i), convert.command_msg(t, i, displacement), ns)
         rec.write(topics.HISTOGRAM, convert.histogram_msg(t, snap.detection_counts()), ns)
         self.answered_last = tuple(range(self.scenario.n_sensors))
         if t == self.total - 1:

@@ -18,7 +18,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from mtd_core import geometry
 from mtd_core.packets import (
     FRAME_ID,
+    KIND_COMMAND,
     KIND_LIVE,
+    KIND_SEEN,
     KIND_SELF,
     KIND_TARGET,
     ROW_DTYPE,
@@ -26,6 +28,7 @@ from mtd_core.packets import (
     decode_rows,
     encode_rows,
 )
+from mtd_core.world import Snapshot
 
 from . import cdr, topics
 from .topics import stamp_of, step_of
@@ -152,30 +155,136 @@ def decode_peer(data):
         raise MessageError(str(exc)) from None
 
 
+def step_record(snapshot, commands, answered_last):
+    """The world's record of a step once it is taken: everything the evaluator needs of it, in one message.
+
+    Rows, in this order: the ground truth (TARGET rows); per sensor, in id
+    order, a SELF row (its pose) followed by one SEEN row per target it saw
+    (id = the target's id, in ground-truth order); a COMMAND row (x, y = the
+    displacement applied) per sensor whose command the step took; a LIVE
+    row per peer named in this step's observations (those that answered the
+    step before). From it the evaluator rebuilds, byte for byte, the
+    observations and commands of the step (`record_messages`) instead of
+    hearing 2 S messages.
+    """
+    seen_rows = [np.flatnonzero(row) for row in snapshot.seen]
+    n_targets, n_sensors = len(snapshot.targets), len(snapshot.sensors)
+    rows = np.zeros(n_targets + n_sensors + sum(map(len, seen_rows)) + len(commands) + len(answered_last),
+                    dtype=ROW_DTYPE)
+    _fill_targets(rows[:n_targets], snapshot.targets)
+    at = n_targets
+    for i, (position, seen) in enumerate(zip(snapshot.sensors, seen_rows)):
+        rows[at] = (KIND_SELF, i, position[0], position[1], 0.0, 0.0)
+        block = rows[at + 1:at + 1 + len(seen)]
+        block['kind'] = KIND_SEEN
+        block['id'] = snapshot.targets[seen, 0]
+        at += 1 + len(seen)
+    for i in sorted(commands):
+        rows[at] = (KIND_COMMAND, i, commands[i][0], commands[i][1], 0.0, 0.0)
+        at += 1
+    live = rows[at:]
+    live['kind'] = KIND_LIVE
+    live['id'] = list(answered_last)
+    return _cloud_bytes(rows, snapshot.step)
+
+
+#: The order a step record's rows come in.
+_RECORD_ORDER = {KIND_TARGET: 0, KIND_SELF: 1, KIND_SEEN: 1, KIND_COMMAND: 2, KIND_LIVE: 3}
+
+
+def decode_step_record(data, n_sensors):
+    """(Snapshot, commands {sensor: (dx, dy)}, answered_last) of step record bytes, checked row by row."""
+    step, rows = cloud_rows(data)
+    kinds = rows['kind']
+    order = np.array([_RECORD_ORDER.get(int(k), -1) for k in kinds], dtype=int)
+    if (order < 0).any() or (np.diff(order) < 0).any():
+        raise MessageError('step record rows are not targets, sensors with what they saw, commands, live peers')
+    truth = rows[kinds == KIND_TARGET]
+    targets = _targets_of(truth)
+    ids = truth['id']
+    if len(np.unique(ids)) != len(ids):
+        raise MessageError('step record names a target twice')
+    selves = np.flatnonzero(kinds == KIND_SELF)
+    if len(selves) != n_sensors or (rows['id'][selves] != np.arange(n_sensors)).any():
+        raise MessageError(f'step record must hold sensors 0..{n_sensors - 1} in order')
+    if n_sensors and selves[0] != len(truth):
+        raise MessageError('step record has what a sensor saw before the sensor')
+    index_of = {int(t): n for n, t in enumerate(ids)}
+    seen = np.zeros((n_sensors, len(targets)), dtype=bool)
+    ends = list(selves[1:]) + [int((order <= 1).sum())]
+    for i, (start, end) in enumerate(zip(selves, ends)):
+        block = rows['id'][start + 1:end]
+        where = [index_of.get(int(t), -1) for t in block]
+        if -1 in where or (np.diff(where) <= 0).any():
+            raise MessageError(f'step record: sensor {i} sees targets not in the ground truth, or out of order')
+        seen[i, where] = True
+    sensors = np.column_stack([rows['x'][selves], rows['y'][selves]])
+    command_rows = rows[kinds == KIND_COMMAND]
+    live = tuple(int(i) for i in rows['id'][kinds == KIND_LIVE])
+    sensor_ids = [int(i) for i in command_rows['id']] + list(live)
+    if any(not 0 <= i < n_sensors for i in sensor_ids) or len(set(command_rows['id'])) != len(command_rows) \
+            or len(set(live)) != len(live):
+        raise MessageError('step record names a sensor twice or one the run does not have')
+    commands = {int(r['id']): np.array([r['x'], r['y']]) for r in command_rows}
+    return Snapshot(step, sensors, targets, seen), commands, live
+
+
+def record_messages(snapshot, commands, answered_last, scenario, marker_period):
+    """(topic, message) of everything the world published or heard at a step, rebuilt from its step record.
+
+    The same converters build them as the world and the agents do, so the
+    evaluator's bag and meter get the bytes that travelled, and `mtd sim
+    --bag` writes the same.
+    """
+    return step_messages(snapshot, answered_last, scenario, marker_period) + command_messages(snapshot.step, commands)
+
+
+def command_messages(step, commands):
+    """(topic, bytes) of the commands {sensor: displacement} of a step, as the agents sent them."""
+    return [(topics.command_topic(i), command_msg(step, i, commands[i])) for i in sorted(commands)]
+
+
 def clock_msg(step):
     clock = Clock()
     clock.clock.sec, clock.clock.nanosec = stamp_of(step)
     return clock
 
 
-def step_messages(snapshot, answered_last, scenario, marker_period):
-    """(topic, message) of all the world publishes at a step, in publishing order.
+def observation_messages(snapshot, answered_last):
+    """(topic, bytes) of each sensor's observation: its pose, what it sees, the peers that answered the step before."""
+    step = snapshot.step
+    return [(topics.observation_topic(i),
+             observation_cloud(step, i, position, snapshot.visible_targets(i), [j for j in answered_last if j != i]))
+            for i, position in enumerate(snapshot.sensors)]
 
-    /clock, the ground truth, each sensor's observation (its pose, what it
-    sees, the peers that answered the step before), the poses, and every
-    `marker_period` steps the markers. The world node publishes these and
-    `mtd sim --bag` records them, so both bags hold the same bytes.
+
+#: What the world publishes at a step besides the observations, for viewers and the bag.
+VIEW_TOPICS = (topics.CLOCK_TOPIC, topics.TARGETS, topics.SENSOR_POSES, topics.MARKERS)
+
+
+def view_messages(snapshot, scenario, marker_period, wanted=VIEW_TOPICS):
+    """(topic, message) of /clock, the ground truth, the poses and, every `marker_period` steps, the markers.
+
+    Only the topics in `wanted` are built: the world builds what somebody reads.
     """
     step = snapshot.step
-    out = [(topics.CLOCK_TOPIC, clock_msg(step)), (topics.TARGETS, targets_cloud(step, snapshot.targets))]
-    for i, position in enumerate(snapshot.sensors):
-        peers = [j for j in answered_last if j != i]
-        out.append((topics.observation_topic(i),
-                    observation_cloud(step, i, position, snapshot.visible_targets(i), peers)))
-    out.append((topics.SENSOR_POSES, pose_array(step, snapshot.sensors)))
+    builders = {topics.CLOCK_TOPIC: lambda: clock_msg(step),
+                topics.TARGETS: lambda: targets_cloud(step, snapshot.targets),
+                topics.SENSOR_POSES: lambda: pose_array(step, snapshot.sensors)}
     if marker_period > 0 and step % marker_period == 0:
-        out.append((topics.MARKERS, view_markers(step, snapshot, scenario.fov, scenario.obstacles, scenario.area)))
-    return out
+        builders[topics.MARKERS] = lambda: view_markers(step, snapshot, scenario.fov, scenario.obstacles, scenario.area)
+    return [(topic, build()) for topic, build in builders.items() if topic in wanted]
+
+
+def step_messages(snapshot, answered_last, scenario, marker_period):
+    """(topic, message) of all the world publishes at a step, ground truth first.
+
+    The evaluator rebuilds them from the world's step record and `mtd sim
+    --bag` builds them from the engine's snapshot, so both bags hold the
+    messages the world published.
+    """
+    views = view_messages(snapshot, scenario, marker_period)
+    return views[1:2] + views[:1] + observation_messages(snapshot, answered_last) + views[2:]
 
 
 def command_msg(step, sensor_id, displacement):

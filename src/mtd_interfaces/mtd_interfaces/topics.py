@@ -50,6 +50,7 @@ STEP_NS = 100_000_000          # one world step is 0.1 s of sim time
 CLOCK_TOPIC = '/clock'
 OBSTACLES = '/mtd/obstacles'
 TARGETS = '/mtd/targets'
+STEP = '/mtd/step'
 SENSOR_POSES = '/mtd/sensor_poses'
 MARKERS = '/mtd/markers'
 PEERS = '/mtd/peers'
@@ -90,15 +91,16 @@ def step_of(stamp):
 
 #: (topic or pattern, type, QoS name, publisher, subscribers, what it carries)
 TABLE = (
-    (CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'CLOCK', 'world', 'evaluator (use_sim_time), RViz, Foxglove', 'sim time, one tick a step'),
+    (CLOCK_TOPIC, 'rosgraph_msgs/msg/Clock', 'CLOCK', 'world', 'RViz, Foxglove (sent only while read)', 'sim time, one tick a step'),
     (OBSTACLES, 'visualization_msgs/msg/Marker', 'LATCHED', 'world', 'agents, evaluator', 'obstacle segments (LINE_LIST, float64)'),
-    (TARGETS, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'evaluator', 'ground truth: every target in the area (id, x, y, vx, vy)'),
-    (observation_topic('<i>'), 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'agent i, evaluator', "sensor i's pose, the targets it sees, the live peers"),
-    (command_topic('<i>'), 'geometry_msgs/msg/TwistStamped', 'LOCKSTEP', 'agent i', 'world, evaluator', 'displacement for this step (linear.x, linear.y)'),
+    (TARGETS, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'RViz, Foxglove (sent only while read); the bag', 'ground truth: every target in the area (id, x, y, vx, vy)'),
+    (observation_topic('<i>'), 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'agent i; the bag', "sensor i's pose, the targets it sees, the live peers"),
+    (command_topic('<i>'), 'geometry_msgs/msg/TwistStamped', 'LOCKSTEP', 'agent i', 'world; the bag', 'displacement for this step (linear.x, linear.y)'),
+    (STEP, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'world', 'evaluator', "the step taken: ground truth, each sensor's pose and what it saw, the commands applied, the live peers (the evaluator rebuilds the bag's observations and commands from it)"),
     (PEERS, 'sensor_msgs/msg/PointCloud2', 'LOCKSTEP', 'agents', 'agents, evaluator', 'peer messages: pose, plan (krishna), target packets (sj)'),
     (HISTOGRAM, 'std_msgs/msg/UInt32MultiArray', 'LOCKSTEP', 'evaluator', 'world (the step is evaluated)', 'data[0] = step, then counts of targets seen by k = 0..S'),
-    (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove', 'every sensor pose'),
-    (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove', 'sensors, FOV polygons, targets coloured by k, obstacles, the area'),
+    (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove (sent only while read)', 'every sensor pose'),
+    (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove (sent only while read)', 'sensors, FOV polygons, targets coloured by k, obstacles, the area'),
     (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'agents, evaluator', 'run events as JSON: start, agent timeouts, end'),
     (JOIN, 'std_msgs/msg/String', 'LOCKSTEP', 'agents', 'world', "an agent's sealed 'ready' (JSON), once it can answer, then a counted 'alive' beacon twice a second"),
 )
@@ -128,8 +130,9 @@ def graph(n_sensors, readers=False):
 
 
 def recorded_graph(n_sensors):
-    """What a run's bag holds: the whole graph but the start-up handshake (/mtd/join), which is no part of a run."""
-    return [g for g in graph(n_sensors) if g[0] != JOIN]
+    """What a run's bag holds: the whole graph but the start-up handshake (/mtd/join), which is no part of a run,
+    and the step records, whose content the bag holds as the messages they stand for."""
+    return [g for g in graph(n_sensors) if g[0] not in (JOIN, STEP)]
 
 
 def split_type(msg_type):

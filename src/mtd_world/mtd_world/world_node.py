@@ -1,9 +1,10 @@
 """The world node: owns the simulated physics and steps it in lockstep with the agents.
 
-Step t: publish /clock, the ground truth, every sensor's observation and
-the views; wait until every live agent has sent its command for t and the
-evaluator has evaluated step t - 1 (it works in parallel with the agents);
-advance. An agent silent for `agent_timeout`
+Step t: publish every sensor's observation (and, to whoever reads them,
+/clock, the ground truth and the views); wait until every live agent has
+sent its command for t and the evaluator has evaluated step t - 1 (it
+works in parallel with the agents); publish the step record of t (what
+the evaluator counts and records, in one message); advance. An agent silent for `agent_timeout`
 seconds is reported on /mtd/events and is stationary from then on; one
 that answers later is told again that it is out, and is not re-admitted
 (its state is a step behind for good). A run that no agent joins does not
@@ -72,6 +73,7 @@ class WorldNode(Node):
         self.poses_pub = self.create_publisher(PoseArray, topics.SENSOR_POSES, topics.VIEW)
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.VIEW)
         self.targets_pub = lockstep_pub(PointCloud2, topics.TARGETS)
+        self.step_pub = lockstep_pub(PointCloud2, topics.STEP)
         self.events_pub = lockstep_pub(String, topics.EVENTS)
         self.observation_pubs = [lockstep_pub(PointCloud2, topics.observation_topic(i)) for i in range(n)]
         self.command_subs = [lockstep_sub(TwistStamped, topics.command_topic(i), partial(self.on_command, i), raw=True)
@@ -83,10 +85,12 @@ class WorldNode(Node):
         self.said = {}
         obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
         self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
-        self.step_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
-                          topics.SENSOR_POSES: self.poses_pub, topics.MARKERS: self.markers_pub,
+        self.view_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
+                          topics.SENSOR_POSES: self.poses_pub, topics.MARKERS: self.markers_pub}
+        self.step_pubs = {**self.view_pubs,
                           **{topics.observation_topic(i): pub for i, pub in enumerate(self.observation_pubs)}}
         self.sealed = {topics.TARGETS, *(topics.observation_topic(i) for i in range(n))}
+        self.first_step = warmup
         self.dropped = auth.DropCounter(self.get_logger())
 
         self.description = run_description(self.scenario, case, algorithm, seed, run, self.total_steps - warmup, warmup)
@@ -94,6 +98,7 @@ class WorldNode(Node):
         self.live = set(range(n))
         self.answered_last = ()
         self.commands = {}
+        self.snapshot = None
         self.evaluated = -1
         self.evaluator_live = False
         self.step_started = None
@@ -121,12 +126,12 @@ class WorldNode(Node):
         missing = [i for i in self.live
                    if i not in self.joined or self.command_subs[i].get_publisher_count() < 1
                    or self.observation_pubs[i].get_subscription_count() < 1]
-        evaluator = self.histogram_sub.get_publisher_count() > 0 and self.targets_pub.get_subscription_count() > 0
+        evaluator = self.histogram_sub.get_publisher_count() > 0 and self.step_pub.get_subscription_count() > 0
         waited = time.monotonic() - self.started_at
         if missing and waited < self.startup_timeout:
             return
         if len(missing) == len(self.live):
-            readers = self.obstacles_pub.get_subscription_count() - self.targets_pub.get_subscription_count()
+            readers = self.obstacles_pub.get_subscription_count() - self.step_pub.get_subscription_count()
             reason = f'no agent joined within {self.startup_timeout:g} s: {nobody_joined_hint(readers)}'
             self.report('abort', reason=reason)
             self.finished.set_result(reason)
@@ -167,9 +172,12 @@ class WorldNode(Node):
         self.alive_at[sensor] = time.monotonic()
 
     def publish_step(self):
+        """The observations, then the views somebody reads (nobody reads them in a plain run: the bag has them anyway)."""
         self.commands = {}
-        snap = self.world.observe()
-        for topic, msg in convert.step_messages(snap, self.answered_last, self.scenario, self.marker_period):
+        self.snapshot = snap = self.world.observe()
+        read = {topic for topic, pub in self.view_pubs.items() if pub.get_subscription_count() > 0}
+        for topic, msg in (convert.observation_messages(snap, self.answered_last)
+                           + convert.view_messages(snap, self.scenario, self.marker_period, read)):
             self.step_pubs[topic].publish(self.key.seal(msg, topic, auth.WORLD) if topic in self.sealed else msg)
         self.step_started = time.monotonic()
 
@@ -216,10 +224,9 @@ class WorldNode(Node):
                         reason='declared dead earlier, not re-admitted: its state is steps behind the run')
 
     def evaluator_behind(self):
-        """The evaluator may lag one step (it works while the agents do), never more; the last step it must finish."""
-        t = self.world.step_index
-        needed = t if t == self.total_steps - 1 else t - 1
-        return self.evaluator_live and self.evaluated < needed
+        """The evaluator may lag one step (it counts the record of t - 1 while the agents decide t), never more."""
+        needed = self.world.step_index - 1
+        return self.evaluator_live and needed >= self.first_step and self.evaluated < needed
 
     def try_advance(self):
         if self.finished.done() or self.step_started is None or not self.live <= set(self.commands):
@@ -263,6 +270,8 @@ class WorldNode(Node):
         displacement = np.zeros((n, 2))
         for i, d in self.commands.items():
             displacement[i] = d
+        record = convert.step_record(self.snapshot, self.commands, self.answered_last)
+        self.step_pub.publish(self.key.seal(record, topics.STEP, auth.WORLD))
         self.answered_last = tuple(sorted(self.commands))
         self.world.advance(displacement)
         if self.world.step_index >= self.total_steps:
@@ -274,10 +283,12 @@ class WorldNode(Node):
         self.publish_step()
 
     def deliver_end(self):
-        """Stay until every reader has acknowledged the end event: exiting at once can take it with us.
+        """Stay until every reader has acknowledged the end event and the last step record: exiting at once can take
+        them with us.
 
         A reader of a killed agent never acknowledges, hence the bound.
         """
+        self.step_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
         self.events_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
 
     def report(self, event, **fields):
