@@ -112,7 +112,7 @@ def distributed(n_sensors, rate, k, args, workdir):
                                  agents_per_process=k, startup_timeout=300.0)
         finally:
             stop.set()
-        if not summary['complete'] or summary['dead'] or summary.get('missing'):
+        if not summary['complete'] or summary['dead'] or summary.get('missing') or summary.get('short'):
             raise SystemExit(f'{scenario.name} K={k}: not a whole run (dead {summary["dead"]}, '
                              f'missing {summary.get("missing")})')
         end = next((e for e in summary['events'] if e.get('event') == 'end'), None)

@@ -2,7 +2,10 @@
 5-agent lockstep ping-pong over the same DDS, measured in the same run, and the
 resident memory of each agent process.
 
-    .venv/bin/python benchmarks/distributed_speed.py [--steps 1000] [--bag]
+    .venv/bin/python benchmarks/distributed_speed.py [--steps 1000] [--bag] [--agents-per-process 1 5]
+
+With several --agents-per-process values, each algorithm runs once per value
+(K agent nodes to a process, `mtd launch --agents-per-process K`).
 """
 
 import argparse
@@ -30,7 +33,7 @@ def rss_mib(pid):
     return 0.0
 
 
-def measure(algorithm, case, steps, warmup, bag):
+def measure(algorithm, case, steps, warmup, bag, agents_per_process=1):
     scenario = load_scenario('standard')
     peak = {}
     stop = threading.Event()
@@ -46,11 +49,14 @@ def measure(algorithm, case, steps, warmup, bag):
     with tempfile.TemporaryDirectory() as tmp:
         bag_path = Path(tmp) / 'run.mcap' if bag else None
         summary = launch_run(scenario, str(resolve_path('standard').resolve()), case, algorithm, 1, 0,
-                             steps, warmup, bag_path, on_start=sample)
+                             steps, warmup, bag_path, on_start=sample, agents_per_process=agents_per_process)
         bag_size = bag_path.stat().st_size if bag else 0
     stop.set()
     end = next(e for e in summary['events'] if e.get('event') == 'end')
-    agents = [v for k, v in peak.items() if k.startswith('agent_')]
+    if not summary['complete'] or summary['dead'] or summary['missing'] or summary['short']:
+        raise SystemExit(f'{algorithm}: the run was not whole (dead {summary["dead"]}, missing {summary["missing"]}): '
+                         'no figure')
+    agents = [v for k, v in peak.items() if k.startswith('agent')]
     rate = steps / end['wall_s']        # wall_s times the lockstep steps only: the warm-up runs before it
     return rate, sum(agents) / len(agents), peak.get('world', 0), peak.get('evaluator', 0), bag_size
 
@@ -61,17 +67,18 @@ def main():
     parser.add_argument('--warmup', type=int, default=600)
     parser.add_argument('--bag', action='store_true', help='also measure with the MCAP recorder on')
     parser.add_argument('--algorithms', nargs='+', default=['krishna', 'parker', 'sj'])
+    parser.add_argument('--agents-per-process', type=int, nargs='+', default=[1], metavar='K')
     args = parser.parse_args()
     bare = bare_rate(5, 3000)
     print(f'bare 5-agent lockstep ping-pong (std_msgs/UInt64, reliable): {bare:.0f} ticks/s')
-    print(f'{"algorithm":<9} {"case":<8} {"bag":<4} {"steps/s":>8} {"ratio":>6} {"agent MiB":>10} '
+    print(f'{"algorithm":<9} {"case":<8} {"K":>2} {"bag":<4} {"steps/s":>8} {"ratio":>6} {"agent MiB":>10} '
           f'{"world MiB":>10} {"eval MiB":>9} {"bag KB/1000 steps":>18}')
     for algorithm in args.algorithms:
-        for bag in ([False, True] if args.bag else [False]):
+        for k, bag in [(k, bag) for k in args.agents_per_process for bag in ([False, True] if args.bag else [False])]:
             case = 'unknown' if algorithm == 'sj' else 'known'
-            rate, agent, world, evaluator, size = measure(algorithm, case, args.steps, args.warmup, bag)
+            rate, agent, world, evaluator, size = measure(algorithm, case, args.steps, args.warmup, bag, k)
             per_k = size / (args.steps + args.warmup) * 1000 / 1000 if bag else 0
-            print(f'{algorithm:<9} {case:<8} {"yes" if bag else "no":<4} {rate:8.0f} {rate / bare:6.2f} '
+            print(f'{algorithm:<9} {case:<8} {k:>2} {"yes" if bag else "no":<4} {rate:8.0f} {rate / bare:6.2f} '
                   f'{agent:10.0f} {world:10.0f} {evaluator:9.0f} {per_k:18.0f}')
     print(f'ping-pong again after the runs: {bare_rate(5, 3000):.0f} ticks/s')
 

@@ -33,7 +33,7 @@ scenario = load_scenario('standard')
 summary = launch_run(scenario, str(resolve_path('standard').resolve()), case, algorithm, seed, 0, steps, 600, None,
                      agents_per_process=k)
 end = next(e for e in summary['events'] if e['event'] == 'end')
-whole = summary['complete'] and not summary['dead'] and not summary['degraded'] and not summary.get('missing')
+whole = summary['complete'] and not any(summary.get(key) for key in ('dead', 'degraded', 'missing', 'short'))
 print(json.dumps({'rate': steps / end['wall_s'], 'whole': bool(whole)}))
 '''
 RUNS = (('sj', 'unknown'), ('parker', 'known'), ('krishna', 'known'))

@@ -31,6 +31,7 @@ from mtd_bringup import cli, replay
 from mtd_core import checks
 from mtd_core.packets import ROW_DTYPE, PeerMessage
 from mtd_core.scenario import MAX_SCENARIO_BYTES, SCENARIO_DIR, Scenario, ScenarioError, load_scenario, parse_scenario
+from mtd_core.world import Snapshot
 from mtd_interfaces import bag, cdr, convert
 
 EXAMPLES = hsettings.default.max_examples
@@ -352,6 +353,9 @@ VALID = {
     'event': serialize_message(convert.event_msg('end', steps=3, dead=[1])),
     'obstacles': serialize_message(convert.obstacles_marker(np.array([[1.0, 2.0, 3.0, 4.0]]))),
     'mixed cloud': _cloud(4, 1),
+    'step record': convert.step_record(
+        Snapshot(6, np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([[1, 2.0, 3.0, 0.5, 0.5], [4, 5.0, 6.0, 0.0, 1.0]]),
+                 np.array([[True, False], [True, True]])), {1: np.array([0.5, -0.25])}, (0, 1)),
 }
 _AS_MESSAGE = {'histogram': UInt32MultiArray, 'event': String, 'obstacles': Marker}
 
@@ -371,7 +375,8 @@ def decode(name, data):
             return None
         return convert.cloud_to_rows(msg)
     return {'targets': convert.decode_targets, 'observation': convert.decode_observation, 'peer': convert.decode_peer,
-            'command': convert.decode_command, 'mixed cloud': convert.cloud_rows}[name](data)
+            'command': convert.decode_command, 'mixed cloud': convert.cloud_rows,
+            'step record': lambda data: convert.decode_step_record(data, 2)}[name](data)
 
 
 DECODERS = sorted(set(VALID) | {'cloud object'}) + ['mixed cloud']
@@ -408,7 +413,8 @@ def test_every_decoder_refuses_any_bytes_with_a_message_error(name_data):
             one_line_error(str(exc))
 
 
-@given(st.integers(0, 30), st.integers(0, 2 ** 32 - 1), st.sampled_from(['targets', 'observation', 'peer', 'mixed cloud']))
+@given(st.integers(0, 30), st.integers(0, 2 ** 32 - 1),
+       st.sampled_from(['targets', 'observation', 'peer', 'mixed cloud', 'step record']))
 def test_fast_path_rows_of_any_kind_and_numbers_are_refused_or_decoded(n, seed, name):
     rng = np.random.default_rng(seed)
     rows = np.frombuffer(rng.bytes(n * ROW_DTYPE.itemsize), dtype=ROW_DTYPE)
@@ -552,3 +558,10 @@ def test_a_cloud_decodes_in_the_fast_path_and_the_slow_one_alike():
     slow = convert.cloud_to_rows(deserialize_message(data, PointCloud2))
     fast = convert.cloud_rows(data)
     assert slow[0] == fast[0] and slow[1].tobytes() == fast[1].tobytes()
+
+
+def test_a_step_record_decodes_to_what_was_encoded():
+    snapshot, commands, live = convert.decode_step_record(VALID['step record'], 2)
+    assert snapshot.step == 6 and snapshot.seen.tolist() == [[True, False], [True, True]]
+    assert snapshot.sensors.tolist() == [[1.0, 2.0], [3.0, 4.0]] and snapshot.targets[:, 0].tolist() == [1, 4]
+    assert {i: c.tolist() for i, c in commands.items()} == {1: [0.5, -0.25]} and live == (0, 1)

@@ -49,7 +49,7 @@ from mtd_interfaces import topics
 
 from .errors import UsageError
 from .progress import Progress
-from .report_format import missing_lines, write_csv
+from .report_format import missing_lines, short_lines, write_csv
 
 ALGORITHMS = ('sj', 'krishna', 'parker')
 RATES = (0.0125, 0.025, 0.05, 0.1)
@@ -113,8 +113,8 @@ def distributed_run(scenario, case, algorithm, seed, run, steps, workdir, agent_
                          agent_timeout=agent_timeout, timeout=timeout, on_start=on_start)
     if not summary['complete'] or summary['dead']:
         raise LaunchError(f'{scenario.name} {algorithm} run {run}: incomplete run (dead sensors {summary["dead"]})')
-    if summary.get('missing'):
-        raise LaunchError(f'{scenario.name} {algorithm} run {run}: {missing_lines(summary)[0]}')
+    if summary.get('missing') or summary.get('short'):
+        raise LaunchError(f'{scenario.name} {algorithm} run {run}: {(missing_lines(summary) + short_lines(summary))[0]}')
     rows = [r for r in summary['bandwidth'] if r['class'] == topics.AGENT_TO_AGENT]
     counts = np.array(summary['counts'], dtype=np.int64).reshape(-1, scenario.n_sensors + 1)
     return {'steps': steps, 'bytes': int(sum(r['bytes'] for r in rows)),

@@ -29,7 +29,7 @@ from mtd_interfaces import auth, live_view
 from .errors import UsageError
 from .processes import Discovery, DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
 from .progress import Progress
-from .report_format import histogram_table, missing_lines, runs_text, trouble_lines
+from .report_format import histogram_table, missing_lines, runs_text, short_lines, trouble_lines
 from .sim import check_run, no_targets, prepare_bag
 
 LOCALHOST = Discovery()
@@ -245,6 +245,7 @@ def _raise_interrupt(signum, frame):
 def degraded_lines(summary):
     """Why a run is not a whole one: each sensor lost (from which step, why), and steps the evaluator missed."""
     lines = [f'sensor {d["sensor"]} lost from step {d["step"]}: {d["reason"]}' for d in summary.get('degraded', [])]
+    lines += short_lines(summary)
     lines += summary.get('node_exits', [])
     lines += missing_lines(summary)
     if not summary['complete']:

@@ -30,7 +30,7 @@ from mtd_interfaces.bag import BagError, read_bag, read_metadata
 
 from . import report_html
 from .errors import UsageError
-from .report_format import histogram_table, missing_lines, runs_text, trouble_lines
+from .report_format import histogram_table, missing_lines, runs_text, short_lines, trouble_lines
 from .sim import short_path
 
 #: Keys the 'mtd' metadata record of a run bag must hold.
@@ -210,8 +210,8 @@ def live_trouble(path):
     """The trouble lines of the run that recorded the bag (its 'mtd_trouble' metadata), if it has any."""
     record = read_metadata(path).get('mtd_trouble', {})
     try:
-        summary = {key: json.loads(record.get(key, '[]')) for key in ('dropped', 'intruders', 'missing')}
-        return trouble_lines(summary) + missing_lines(summary)
+        summary = {key: json.loads(record.get(key, '[]')) for key in ('dropped', 'intruders', 'missing', 'short')}
+        return trouble_lines(summary) + missing_lines(summary) + short_lines(summary)
     except (ValueError, TypeError, KeyError, AttributeError):
         return ["the bag's mtd_trouble metadata is not what a recorder writes"]
 

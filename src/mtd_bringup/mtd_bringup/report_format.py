@@ -51,6 +51,12 @@ def missing_lines(summary):
             f'the bandwidth figures and the bag lack the rest' for m in summary.get('missing', [])]
 
 
+def short_lines(summary):
+    """One line per step an agent decided without a live peer's message: the run is not the deterministic one."""
+    return [f'sensor {s["sensor"]} decided step {s["step"]} without the messages of peers {s["missing"]} '
+            '(later than peer_timeout): the run is not the one mtd sim gives' for s in summary.get('short', [])]
+
+
 def trouble_lines(summary):
     """One line per kind of trouble in a run's summary: dropped messages and strangers on its topics."""
     lines = []

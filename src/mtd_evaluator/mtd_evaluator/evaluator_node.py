@@ -284,6 +284,14 @@ class Evaluator(Node):
             out.setdefault(sensor, {'sensor': sensor, 'step': None, 'reason': 'dead at the end of the run'})
         return [out[s] for s in sorted(out)]
 
+    def short(self):
+        """Each step an agent decided without some live peer's message (the world's 'short' events)."""
+        out = []
+        for e in self.events:
+            if e['event'] == 'short' and isinstance(e.get('step'), int) and isinstance(e.get('missing'), list):
+                out.append({'sensor': e['sensor'], 'step': e['step'], 'missing': e['missing']})
+        return out
+
     def dropped_rows(self):
         """What this node dropped, and what the world did on the topics only it reads (histogram, join)."""
         world = [dict(row, node='world') for row in (self.end or {}).get('dropped', [])
@@ -331,6 +339,7 @@ class Evaluator(Node):
             'events': self.events,
             'dead': sorted(self.dead()),
             'degraded': self.degraded(),
+            'short': self.short(),
             'aborted': self.aborted,
             'dropped': self.dropped_rows(),
             'intruders': [{'topic': t, 'writers': w, 'expected': self.expected_writers[t]}
@@ -345,7 +354,8 @@ class Evaluator(Node):
                                                        'aborted': summary['aborted'] or ''})
             self.recorder.add_metadata('mtd_trouble', {'dropped': json.dumps(summary['dropped']),
                                                        'intruders': json.dumps(summary['intruders']),
-                                                       'missing': json.dumps(summary['missing'])})
+                                                       'missing': json.dumps(summary['missing']),
+                                                       'short': json.dumps(summary['short'])})
         if self.summary_path:
             with open(self.summary_path, 'w', encoding='utf-8') as f:
                 json.dump(summary, f)

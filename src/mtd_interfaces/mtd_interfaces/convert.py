@@ -20,6 +20,7 @@ from mtd_core.packets import (
     FRAME_ID,
     KIND_COMMAND,
     KIND_LIVE,
+    KIND_PLAN,
     KIND_SEEN,
     KIND_SELF,
     KIND_TARGET,
@@ -188,15 +189,17 @@ def step_record(snapshot, commands, answered_last):
     return _cloud_bytes(rows, snapshot.step)
 
 
-#: The order a step record's rows come in.
-_RECORD_ORDER = {KIND_TARGET: 0, KIND_SELF: 1, KIND_SEEN: 1, KIND_COMMAND: 2, KIND_LIVE: 3}
+#: The place of each row kind in a step record (-1: no record row), indexed by kind.
+_RECORD_ORDER = np.full(max(KIND_SELF, KIND_TARGET, KIND_PLAN, KIND_LIVE, KIND_SEEN, KIND_COMMAND) + 1, -1)
+_RECORD_ORDER[[KIND_TARGET, KIND_SELF, KIND_SEEN, KIND_COMMAND, KIND_LIVE]] = 0, 1, 1, 2, 3
 
 
 def decode_step_record(data, n_sensors):
     """(Snapshot, commands {sensor: (dx, dy)}, answered_last) of step record bytes, checked row by row."""
     step, rows = cloud_rows(data)
     kinds = rows['kind']
-    order = np.array([_RECORD_ORDER.get(int(k), -1) for k in kinds], dtype=int)
+    known = (kinds >= 0) & (kinds < len(_RECORD_ORDER))
+    order = np.where(known, _RECORD_ORDER[np.where(known, kinds, 0)], -1)
     if (order < 0).any() or (np.diff(order) < 0).any():
         raise MessageError('step record rows are not targets, sensors with what they saw, commands, live peers')
     truth = rows[kinds == KIND_TARGET]

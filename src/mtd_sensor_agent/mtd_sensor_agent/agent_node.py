@@ -127,10 +127,15 @@ class SensorAgent(Node):
         self.alive_timer = self.create_timer(ALIVE_PERIOD_S, lambda: self.say('alive'),
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def say(self, event):
-        """'join' once, then 'alive' twice a second: the world tells a cut agent from a busy one by them."""
+    def say(self, event, **fields):
+        """'join' once, then 'alive' twice a second: the world tells a cut agent from a busy one by them.
+
+        Also 'short': a step decided without some live peer's message, which
+        makes the run another than the one `mtd sim` gives; the world
+        reports it to the evaluator.
+        """
         self.said += 1                        # counted, so a replayed beacon is told from a new one
-        text = json.dumps({'event': event, 'sensor': self.sensor_id, 'count': self.said})
+        text = json.dumps({'event': event, 'sensor': self.sensor_id, 'count': self.said, **fields})
         self.join_pub.publish(String(data=self.key.seal_event(text, self.name, topics.JOIN)))
         if event == 'join':                   # not every beacon: 50 agents would log 100 lines a second
             self.get_logger().info(f'sensor {self.sensor_id} runs {self.algorithm_name}')
@@ -246,6 +251,7 @@ class SensorAgent(Node):
             have = set(self.inbox.get(step - 1, {}))
             missing = sorted(set(self.pending[3]) - have)
             self.get_logger().error(f'step {step}: no message from peers {missing}; deciding without them')
+            self.say('short', step=step, missing=missing)
             self.try_decide(force=True)
 
     def try_decide(self, force=False):

@@ -170,6 +170,16 @@ class WorldNode(Node):
         self.said[sensor] = count
         self.joined.add(sensor)
         self.alive_at[sensor] = time.monotonic()
+        if said.get('event') == 'short':
+            self.report_short(sensor, said.get('step'), said.get('missing'))
+
+    def report_short(self, sensor, step, missing):
+        """An agent decided `step` without the messages of the live peers `missing`: the evaluator must know."""
+        if not isinstance(step, int) or not isinstance(missing, list) or not all(isinstance(j, int) for j in missing):
+            self.dropped.add(topics.JOIN, auth.sensor_name(sensor), auth.MALFORMED, 'a short step without step or peers')
+            return
+        self.get_logger().error(f'sensor {sensor} decided step {step} without the messages of peers {missing}')
+        self.report('short', sensor=sensor, step=step, missing=missing)
 
     def publish_step(self):
         """The observations, then the views somebody reads (nobody reads them in a plain run: the bag has them anyway)."""
