@@ -141,6 +141,15 @@ BADPLUGS = '''
 
         def message(self, obs):
             return PeerMessage(sensor_id=obs.sensor_id, step=obs.step, position=tuple(obs.position))
+
+
+    class Silent(Liar):
+        """Shares its position, but sensor 2 says nothing at step 60: its peers wait for it in vain at 61."""
+        name = 'silent'
+        shares = ('position',)
+
+        def message(self, obs):
+            return None if (obs.sensor_id, obs.step) == (2, 60) else super().message(obs)
 '''
 
 
@@ -155,7 +164,7 @@ def broken_env(tmp_path_factory):
     info.mkdir()
     (info / 'METADATA').write_text('Metadata-Version: 2.1\nName: badplugs\nVersion: 0.1\n')
     (info / 'entry_points.txt').write_text('[mtd.algorithms]\n' + ''.join(
-        f'{name} = {target}\n' for name, (target, _) in BROKEN.items()))
+        f'{name} = {target}\n' for name, (target, _) in BROKEN.items()) + 'silent = badplugs:Silent\n')
     return {**os.environ, 'PYTHONPATH': os.pathsep.join([str(root), os.environ.get('PYTHONPATH', '')])}
 
 
@@ -191,6 +200,16 @@ def test_a_plugin_failing_in_an_agent_makes_a_degraded_run_that_names_it(broken_
     assert 'Traceback' not in proc.stdout + proc.stderr
     assert ("DEGRADED: agent 0 exited with code 2: mtd_sensor_agent: error: plugin algorithm 'crashes' "
             "(badplugs:Crashes from badplugs 0.1) failed in decide() at step 50, sensor 0") in proc.stdout
+
+
+def test_a_plugin_that_leaves_out_a_message_its_peers_wait_for_makes_a_degraded_run(broken_env):
+    """In-process its peers decide with what came; distributed they wait peer_timeout for it, and the run says so."""
+    assert mtd('sim', '--algorithm', 'silent', *RUN, env=broken_env).returncode == 0
+    proc = mtd('launch', '--algorithm', 'silent', *RUN, '--no-bag', '--agent-timeout', '2', env=broken_env)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    for sensor in (0, 1, 3, 4):
+        assert (f'sensor {sensor} decided step 61 without the messages of peers [2] (later than peer_timeout): '
+                'the run is not the one mtd sim gives') in proc.stdout, proc.stdout
 
 
 def test_the_interface_check_names_what_is_wrong():
