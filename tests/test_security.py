@@ -156,9 +156,9 @@ def test_a_stranger_in_the_domain_changes_nothing_and_what_it_sent_is_counted(tm
         dropped[(row['node'], row['topic'], row['kind'])] = dropped.get((row['node'], row['topic'], row['kind']), 0) \
             + row['count']
     for i in range(scenario.n_sensors):
-        assert dropped[('evaluator', topics.command_topic(i), auth.BAD_SEAL)] > 0
-        assert dropped[('evaluator', topics.observation_topic(i), auth.STALE)] > 0      # replays
-    assert dropped[('evaluator', topics.command_topic(1), auth.BAD_SEAL)] > 1000       # the flood reached us
+        assert dropped[('world', topics.command_topic(i), auth.BAD_SEAL)] > 0
+        assert dropped[(f'agent_{i}', topics.observation_topic(i), auth.STALE)] > 0      # replays, the agent says
+    assert dropped[('world', topics.command_topic(1), auth.BAD_SEAL)] > 1000            # the flood reached the world
     assert dropped[('evaluator', topics.EVENTS, auth.BAD_SEAL)] == 3
     assert dropped[('world', topics.HISTOGRAM, auth.BAD_SEAL)] > 0
     intruded = {row['topic']: row['writers'] for row in summary['intruders']}

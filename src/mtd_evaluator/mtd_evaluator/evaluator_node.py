@@ -293,10 +293,18 @@ class Evaluator(Node):
         return out
 
     def dropped_rows(self):
-        """What this node dropped, and what the world did on the topics only it reads (histogram, join)."""
-        world = [dict(row, node='world') for row in (self.end or {}).get('dropped', [])
-                 if isinstance(row, dict) and row.get('topic') in (topics.HISTOGRAM, topics.JOIN)]
-        return [dict(row, node='evaluator') for row in self.dropped.rows()] + world
+        """What this node dropped, what the world did (histogram, join, commands) and what the agents said they did.
+
+        This node reads none of the topics the world and the agents read but
+        the events, so nothing is counted twice. An agent's counts are those
+        of its last beacon before the end.
+        """
+        end = self.end or {}
+        world = [dict(row, node='world') for row in end.get('dropped', []) if isinstance(row, dict)]
+        agents = end.get('agents_dropped', {})
+        agents = [dict(row, node=f'agent_{sensor}') for sensor, rows in sorted(agents.items())
+                  for row in rows if isinstance(row, dict)] if isinstance(agents, dict) else []
+        return [dict(row, node='evaluator') for row in self.dropped.rows()] + world + agents
 
     def dead(self):
         """The sensors the world declared dead, from its timeout events and its end event."""

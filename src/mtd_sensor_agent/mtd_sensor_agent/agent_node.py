@@ -124,11 +124,14 @@ class SensorAgent(Node):
         self.join_pub = lockstep_pub(String, topics.JOIN)
         self.said = 0
         self.say('join')
-        self.alive_timer = self.create_timer(ALIVE_PERIOD_S, lambda: self.say('alive'),
+        self.alive_timer = self.create_timer(ALIVE_PERIOD_S, lambda: self.say('alive', dropped=self.dropped.rows()),
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def say(self, event, **fields):
         """'join' once, then 'alive' twice a second: the world tells a cut agent from a busy one by them.
+
+        An 'alive' beacon carries what this agent has dropped so far, which the
+        world passes on in its end event: nobody else reads an observation topic.
 
         Also 'short': a step decided without some live peer's message, which
         makes the run another than the one `mtd sim` gives; the world

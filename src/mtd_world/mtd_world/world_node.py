@@ -83,6 +83,7 @@ class WorldNode(Node):
         self.joined = set()
         self.alive_at = {}
         self.said = {}
+        self.agent_dropped = {}      # sensor -> its drop rows, as its last beacon said
         obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
         self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
         self.view_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
@@ -172,6 +173,18 @@ class WorldNode(Node):
         self.alive_at[sensor] = time.monotonic()
         if said.get('event') == 'short':
             self.report_short(sensor, said.get('step'), said.get('missing'))
+        if said.get('event') == 'alive' and said.get('dropped'):
+            self.take_agent_drops(sensor, said['dropped'])
+
+    def take_agent_drops(self, sensor, rows):
+        """The latest drop counts an agent reports (its beacons carry them), kept for the end event."""
+        if not isinstance(rows, list) or len(rows) > MAX_DROP_ROWS or not all(
+                isinstance(r, dict) and r.keys() == {'topic', 'writer', 'kind', 'count'}
+                and all(isinstance(r[k], str) and len(r[k]) <= 200 for k in ('topic', 'writer', 'kind'))
+                and isinstance(r['count'], int) and r['count'] >= 0 for r in rows):
+            self.dropped.add(topics.JOIN, auth.sensor_name(sensor), auth.MALFORMED, 'drop counts that are not rows')
+            return
+        self.agent_dropped[sensor] = rows
 
     def report_short(self, sensor, step, missing):
         """An agent decided `step` without the messages of the live peers `missing`: the evaluator must know."""
@@ -286,7 +299,8 @@ class WorldNode(Node):
         self.world.advance(displacement)
         if self.world.step_index >= self.total_steps:
             self.report('end', steps=self.total_steps, dead=sorted(set(range(n)) - self.live),
-                        wall_s=round(time.monotonic() - self.stepping_since, 6), dropped=self.dropped.rows())
+                        wall_s=round(time.monotonic() - self.stepping_since, 6), dropped=self.dropped.rows(),
+                        agents_dropped={str(i): rows for i, rows in sorted(self.agent_dropped.items())})
             self.get_logger().info(f'run finished after {self.total_steps} steps')
             self.finished.set_result(True)
             return
@@ -309,6 +323,8 @@ class WorldNode(Node):
 
 #: How often an agent says it is alive on /mtd/join (the agent's ALIVE_PERIOD_S, the same value).
 ALIVE_PERIOD_S = 0.5
+#: The most drop rows (topic, writer, kind) an agent's beacon may carry.
+MAX_DROP_ROWS = 100
 
 
 def run_description(scenario, case, algorithm, seed, run, steps, warmup):
