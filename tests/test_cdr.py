@@ -206,3 +206,14 @@ def test_cloud_bytes_are_the_same_in_every_process_and_foreign_padding_still_tak
         foreign = serialize_message(rows_to_cloud(rows, 7))      # rclpy's bytes, its padding as it left it
         fast = cdr.decode_cloud(foreign)
         assert fast is not None and fast[2].tobytes() == rows.tobytes()
+
+
+def test_a_cloud_with_the_zeros_fast_dds_pads_a_delivery_with_still_takes_the_fast_path():
+    """Peer messages sealed by `sensor_i` arrive padded to 4 bytes: they took the slow path (py-spy: 13% of an agent)."""
+    rows = _rows(2, np.random.default_rng(3))
+    data = cdr.encode_cloud(rows, 4, 5)
+    assert len(data) % 4                                   # a delivery pads this one
+    for padding in range(-len(data) % 4 + 1):
+        fast = cdr.decode_cloud(data + bytes(padding))
+        assert fast is not None and fast[2].tobytes() == rows.tobytes()
+    assert cdr.decode_cloud(data + bytes(4)) is None and cdr.decode_cloud(data + b'\0\1') is None

@@ -113,8 +113,10 @@ def decode_cloud(data):
     (width,) = _U32.unpack_from(data, 24)
     point_step, row_step, size = _SIZES.unpack_from(data, _SIZES_AT)
     expected = width * ROW_DTYPE.itemsize
+    # Fast DDS pads some deliveries with zeros to a multiple of 4 bytes (auth._tag): up to 3 trailing zeros.
+    padding = len(data) - len(_CLOUD0) - expected
     if point_step != ROW_DTYPE.itemsize or row_step != expected or size != expected \
-            or len(data) != len(_CLOUD0) + expected:
+            or not 0 <= padding < 4 or data[len(data) - padding:] != bytes(padding):
         return None
     sec, nanosec = _STAMP.unpack_from(data, 4)
     rows = np.frombuffer(data, dtype=ROW_DTYPE, count=width, offset=_SIZES_AT + 12)
