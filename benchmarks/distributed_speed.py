@@ -71,7 +71,7 @@ def main():
     args = parser.parse_args()
     bare = bare_rate(5, 3000)
     print(f'bare 5-agent lockstep ping-pong (std_msgs/UInt64, reliable): {bare:.0f} ticks/s')
-    print(f'{"algorithm":<9} {"case":<8} {"K":>2} {"bag":<4} {"steps/s":>8} {"ratio":>6} {"agent MiB":>10} '
+    print(f'{"algorithm":<9} {"case":<8} {"K":>2} {"bag":<4} {"steps/s":>8} {"ratio":>6} {"agent proc MiB":>14} '
           f'{"world MiB":>10} {"eval MiB":>9} {"bag KB/1000 steps":>18}')
     for algorithm in args.algorithms:
         for k, bag in [(k, bag) for k in args.agents_per_process for bag in ([False, True] if args.bag else [False])]:
@@ -79,7 +79,7 @@ def main():
             rate, agent, world, evaluator, size = measure(algorithm, case, args.steps, args.warmup, bag, k)
             per_k = size / (args.steps + args.warmup) * 1000 / 1000 if bag else 0
             print(f'{algorithm:<9} {case:<8} {k:>2} {"yes" if bag else "no":<4} {rate:8.0f} {rate / bare:6.2f} '
-                  f'{agent:10.0f} {world:10.0f} {evaluator:9.0f} {per_k:18.0f}')
+                  f'{agent:14.0f} {world:10.0f} {evaluator:9.0f} {per_k:18.0f}')
     print(f'ping-pong again after the runs: {bare_rate(5, 3000):.0f} ticks/s')
 
 
