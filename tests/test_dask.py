@@ -215,3 +215,30 @@ def test_a_scheduler_nobody_runs_is_one_line_within_the_timeout(tmp_path):
     assert time.monotonic() - start < experiments.CONNECT_TIMEOUT + 15
     assert proc.returncode == 2 and 'cannot connect' in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / 'out').exists()
+
+
+BANDWIDTH = ['bandwidth', '--algorithms', 'parker', 'sj', '--rates', '0.025', '0.05', '--sensors', '3', '--runs', '2',
+             '--steps', '60']
+
+
+def test_mtd_bandwidth_on_the_cluster_writes_the_csv_one_local_worker_writes(cluster, tmp_path):
+    address, _, client = cluster
+    one = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', *BANDWIDTH, '--out', str(tmp_path / 'one'),
+                          '--jobs', '1'], capture_output=True, text=True, timeout=300)
+    def transitions():
+        return sum(client.run(lambda dask_worker: dask_worker.state.transition_counter).values())
+    before = transitions()
+    on_cluster = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', *BANDWIDTH, '--out', str(tmp_path / 'dask'),
+                                 '--scheduler', address], capture_output=True, text=True, timeout=300)
+    assert one.returncode == 0 and on_cluster.returncode == 0, one.stderr + on_cluster.stderr
+    assert f'on the Dask cluster at {address}' in on_cluster.stderr
+    assert (tmp_path / 'one' / 'bandwidth.csv').read_bytes() == (tmp_path / 'dask' / 'bandwidth.csv').read_bytes()
+    assert transitions() > before                  # the cluster's workers ran the runs
+
+
+def test_mtd_bandwidth_with_jobs_and_a_scheduler_is_one_line_and_exit_2(tmp_path):
+    proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', *BANDWIDTH, '--out', str(tmp_path / 'out'),
+                           '--scheduler', 'tcp://127.0.0.1:8786', '--jobs', '2'], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and '--jobs sizes the local cluster' in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / 'out').exists()

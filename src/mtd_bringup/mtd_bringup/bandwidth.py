@@ -34,8 +34,6 @@ Output: `OUT/bandwidth.csv` (one row per point and engine, columns
 
 import dataclasses
 import functools
-import multiprocessing
-import os
 import signal
 import sys
 import tempfile
@@ -152,15 +150,28 @@ def point_row(point, runs, case, steps, engine):
             'engine': engine}
 
 
-def sweep(points, runs, steps, seed=1, case='known', jobs=1, progress=None):
-    """In-process rows for every point; `progress()` is called after each run."""
+def sweep(points, runs, steps, seed=1, case='known', jobs=1, progress=None, scheduler=None):
+    """In-process rows for every point; `progress()` is called after each run.
+
+    With more than one job, or a `scheduler`, the runs are Dask tasks, on a
+    LocalCluster of `jobs` workers or on that scheduler's cluster, as in
+    `mtd experiments`; a run is deterministic, so the rows do not depend on
+    where or in which order the runs were made.
+    """
     tasks = [(a, so, r, se, run, case, seed, steps) for (a, so, r, se) in points for run in range(runs)]
     for p in {t[1:4] for t in tasks}:
-        make_scenario(*p)                       # fail early, and warm the cache before forking
+        make_scenario(*p)                       # fail early
     results = {}
-    if jobs > 1 and len(tasks) > 1:
-        with multiprocessing.get_context('fork').Pool(jobs) as pool:
-            for task, out in pool.imap_unordered(_inprocess_task, tasks):
+    if scheduler or (jobs > 1 and len(tasks) > 1):
+        from distributed import as_completed
+
+        from .experiments import dask_client
+        with dask_client(scheduler, jobs) as client:
+            futures = [client.submit(_inprocess_task, task, pure=False) for task in tasks]
+            for future, result in as_completed(futures, client.loop, with_results=True, raise_errors=False):
+                if future.status == 'error':
+                    raise result[1] if isinstance(result, tuple) else result    # (type, exception, traceback)
+                task, out = result
                 results[task] = out
                 if progress:
                     progress()
@@ -321,8 +332,11 @@ def plot(rows, path):
 # ---------------------------------------------------------------- command line
 
 def main(args):
+    from .experiments import local_cores
     from .launch import _raise_interrupt
     from .processes import LaunchError
+    if args.scheduler and args.jobs:
+        raise UsageError("--jobs sizes the local cluster; with --scheduler the cluster's own workers run the runs")
     runs = args.runs or (DEFAULT_DISTRIBUTED_RUNS if args.distributed else DEFAULT_RUNS)
     algorithms = list(dict.fromkeys(args.algorithms))
     points = [(a, so, r, se) for a in algorithms for se in dict.fromkeys(args.sensors)
@@ -334,12 +348,14 @@ def main(args):
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f'--out {out}: cannot create the folder: {exc.strerror}') from None
-    jobs = args.jobs or os.cpu_count() or 1
+    jobs = args.jobs or local_cores()
     total = len(points) * runs
+    where = f'on the Dask cluster at {args.scheduler}' if args.scheduler else f'in-process on {jobs} workers'
     print(f'mtd bandwidth: {len(points)} points x {runs} runs x {args.steps} steps, {args.case} case, '
-          f'in-process on {jobs} workers' + (', then each run over DDS' if args.distributed else ''), file=sys.stderr)
+          f'{where}' + (', then each run over DDS' if args.distributed else ''), file=sys.stderr)
     with Progress(total, label='bandwidth in-process') as bar:
-        rows = sweep(points, runs, args.steps, args.seed, args.case, jobs, progress=bar.advance)
+        rows = sweep(points, runs, args.steps, args.seed, args.case, jobs, progress=bar.advance,
+                     scheduler=args.scheduler)
     if args.distributed:
         signal.signal(signal.SIGTERM, _raise_interrupt)
         with Progress(total, label='bandwidth distributed') as bar:

@@ -362,6 +362,8 @@ def _add_bandwidth_parser(sub):
                    default=list(bw.SENSORS), metavar='N',
                    help=f'sensor counts, the first N starts of {bw.SENSOR_POOL} (default: %(default)s)')
     p.add_argument('--jobs', type=_jobs, default=None, help='in-process worker processes (default: every core)')
+    p.add_argument('--scheduler', type=_scheduler, default=None, metavar='tcp://HOST:PORT',
+                   help='run the in-process runs on the Dask cluster of this scheduler (README: Sweeps on a cluster)')
     p.add_argument('--distributed', action='store_true',
                    help="also run every point over DDS (mtd launch) and compare the evaluator's metered bytes")
     p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=2.0,
