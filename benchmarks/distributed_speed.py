@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from pingpong import bare_rate  # noqa: E402
 
-from mtd_bringup.launch import launch_run  # noqa: E402
+from mtd_bringup.launch import degraded_lines, launch_run  # noqa: E402
 from mtd_core.scenario import load_scenario, resolve_path  # noqa: E402
 
 
@@ -53,9 +53,9 @@ def measure(algorithm, case, steps, warmup, bag, agents_per_process=1):
         bag_size = bag_path.stat().st_size if bag else 0
     stop.set()
     end = next(e for e in summary['events'] if e.get('event') == 'end')
-    if not summary['complete'] or summary['dead'] or summary['missing'] or summary['short']:
-        raise SystemExit(f'{algorithm}: the run was not whole (dead {summary["dead"]}, missing {summary["missing"]}): '
-                         'no figure')
+    if degraded_lines(summary):
+        raise SystemExit(f'{algorithm}, {agents_per_process} agents a process: the run was not whole, no figure: '
+                         + '; '.join(degraded_lines(summary)[:3]))
     agents = [v for k, v in peak.items() if k.startswith('agent')]
     rate = steps / end['wall_s']        # wall_s times the lockstep steps only: the warm-up runs before it
     return rate, sum(agents) / len(agents), peak.get('world', 0), peak.get('evaluator', 0), bag_size
