@@ -35,6 +35,8 @@ class Window:
     clear: np.ndarray          # (n,) no occlusion near the node
     hidden: np.ndarray         # (H,) the window nodes that are not clear
     reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
+    reach_t: np.ndarray        # (K,) the steps t and
+    reach_h: np.ndarray        # (K,) hidden nodes h of reach, np.nonzero(reach)
     segments: np.ndarray       # (M, 4) the obstacles a line of sight from a window node may meet
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
@@ -76,6 +78,10 @@ class Planner:
         # After step t + 1 a path from the window's centre is at most t + 1 moves away (sup norm).
         self.ring = np.maximum(np.abs(a), np.abs(b)).ravel()
         self.ar = np.arange(lat.block)
+        self.steps = np.arange(1, T + 1)[:, None]
+        # What a window needs of its rows alone (and of its columns alone) is kept per row (column):
+        # the lattice columns, the density cells they cover and their weights (see _side).
+        self._rows, self._cols = {}, {}
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
         # The occluded nodes' weights of the last windows planned with a peer's plan (about 300 kB each).
@@ -96,24 +102,39 @@ class Planner:
         n = w * w
         rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
         nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n)
-        gi, gj = self.column[rows], self.row[cols]
+        gi, near_x, x0, x1, wx = self._side(i0, 0)
+        gj, near_y, y0, y1, wy = self._side(j0, 1)
         clear = self.clear[rows, cols].ravel()
         hidden = np.nonzero(~clear)[0]
-        xy = self.local_xy + np.array([i0, j0]) * lat.cell
-        lo, hi = xy.min(axis=0) - self.half - 1.0, xy.max(axis=0) + self.half + 1.0
-        seg = self.segments
-        near = ((np.minimum(seg[:, 0], seg[:, 2]) <= hi[0]) & (np.maximum(seg[:, 0], seg[:, 2]) >= lo[0])
-                & (np.minimum(seg[:, 1], seg[:, 3]) <= hi[1]) & (np.maximum(seg[:, 1], seg[:, 3]) >= lo[1]))
-        x0, y0 = int(lat.origin_x[gi[0]]), int(lat.origin_y[gj[0]])
-        x1 = min(int(lat.origin_x[gi[-1]]) + lat.block, self.model.shape[0])
-        y1 = min(int(lat.origin_y[gj[-1]]) + lat.block, self.model.shape[1])
+        reach = self.ring[hidden] <= self.steps
+        reach_t, reach_h = np.nonzero(reach)
         return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(),
-                      xy=xy, clear=clear, hidden=hidden, nbr_t=nbr_t, segments=seg[near],
-                      reach=self.ring[hidden] <= np.arange(1, self.horizon + 1)[:, None],
-                      base=self.base[rows, cols].ravel(), cells=(x0, x1, y0, y1),
-                      wx=self._axis(lat.origin_x[gi] - x0, lat.weight_x[gi], x1 - x0),
-                      wy=self._axis(lat.origin_y[gj] - y0, lat.weight_y[gj], y1 - y0),
-                      centre=n // 2, corner=(i0, j0))
+                      xy=self.local_xy + np.array([i0, j0]) * lat.cell, clear=clear, hidden=hidden,
+                      nbr_t=nbr_t, segments=self.segments[near_x & near_y],
+                      reach=reach, reach_t=reach_t, reach_h=reach_h, base=self.base[rows, cols].ravel(),
+                      cells=(x0, x1, y0, y1), wx=wx, wy=wy, centre=n // 2, corner=(i0, j0))
+
+    def _side(self, i0, axis):
+        """What a window with padded corner i0 needs of its rows alone (axis 0, x) or columns (1, y).
+
+        Their lattice indices; which obstacles reach, along the axis, into the
+        span of the window's nodes widened by the FOV's half side and 1 (a line
+        of sight from a window node may meet only those that do along both
+        axes); the density cells c0 .. c1 the nodes cover, and their weights.
+        """
+        cache = self._rows if axis == 0 else self._cols
+        if i0 not in cache:
+            lat, w, seg = self.lattice, self.w, self.segments
+            g = (self.column if axis == 0 else self.row)[i0:i0 + w]
+            origin, weight = (lat.origin_x, lat.weight_x) if axis == 0 else (lat.origin_y, lat.weight_y)
+            xs = self.local_xy[:, axis] + np.float64(i0) * lat.cell
+            lo, hi = xs.min() - self.half - 1.0, xs.max() + self.half + 1.0
+            near = ((np.minimum(seg[:, axis], seg[:, axis + 2]) <= hi)
+                    & (np.maximum(seg[:, axis], seg[:, axis + 2]) >= lo))
+            c0 = int(origin[g[0]])
+            c1 = min(int(origin[g[-1]]) + lat.block, self.model.shape[axis])
+            cache[i0] = (g, near, c0, c1, self._axis(origin[g] - c0, weight[g], c1 - c0))
+        return cache[i0]
 
     def _static_path(self, i0, j0, first_move):
         win = self.window(i0, j0)
@@ -147,24 +168,19 @@ class Planner:
     def _sight_weights(self, i0, j0):
         """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
 
-        Returns the weights (H, B, B), each node's block origin in window cells
-        (H, 2), the distinct origins (O, 2) and which of them each node has (H,).
+        Returns the weights (H, B, B) and each node's block origin in window
+        cells, x (H,) and y (H,). A weight is the node's own (its coverage
+        weights already vanish on cells past the area, so the window's bounds
+        would cut nothing).
         """
         win, lat = self.window(i0, j0), self.lattice
-        x0, x1, y0, y1 = win.cells
+        x0, _, y0, _ = win.cells
         gi, gj = win.gi[win.hidden // self.w], win.gj[win.hidden % self.w]
-        rx = lat.origin_x[gi][:, None] - x0 + self.ar                         # (H, B)
-        ry = lat.origin_y[gj][:, None] - y0 + self.ar
-        okx = rx < x1 - x0
-        oky = ry < y1 - y0
-        weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
-                  * lat.sight[gi, gj])
-        lo = np.stack([rx[:, 0], ry[:, 0]], axis=1)
-        keys, which = np.unique(lo[:, 0] * (y1 - y0 + 1) + lo[:, 1], return_inverse=True)
-        corners = np.stack(np.divmod(keys, y1 - y0 + 1), axis=1)
-        for a in (weight, lo, corners, which):
+        weight = lat.weight_x[gi][:, :, None] * lat.weight_y[gj][:, None, :] * lat.sight[gi, gj]
+        x_lo, y_lo = lat.origin_x[gi] - x0, lat.origin_y[gj] - y0
+        for a in (weight, x_lo, y_lo):
             a.setflags(write=False)
-        return weight, lo, corners, which
+        return weight, x_lo, y_lo
 
     def seen_value(self, win, cell_values):
         """(T, n): cell_values (T, cx, cy) over win.cells, weighted by what each node covers and sees.
@@ -178,24 +194,24 @@ class Planner:
         T, cx, cy = cell_values.shape
         B = self.lattice.block
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        t, h = np.nonzero(win.reach)
+        t, h = win.reach_t, win.reach_h
         if not len(t):
             return out
-        weight, lo, corners, which = self.sight_weights(*win.corner)
+        weight, x_lo, y_lo = self.sight_weights(*win.corner)
         # Rows and columns of each step's values holding a nonzero, counted up to each index.
         nonzero_x = np.zeros((T, cx + 1), dtype=np.intp)
         nonzero_y = np.zeros((T, cy + 1), dtype=np.intp)
         np.cumsum(cell_values.any(axis=2), axis=1, out=nonzero_x[:, 1:])
         np.cumsum(cell_values.any(axis=1), axis=1, out=nonzero_y[:, 1:])
-        x_lo, y_lo = lo[h, 0], lo[h, 1]
-        x_hi, y_hi = np.minimum(x_lo + B, cx), np.minimum(y_lo + B, cy)
-        some = (nonzero_x[t, x_hi] > nonzero_x[t, x_lo]) & (nonzero_y[t, y_hi] > nonzero_y[t, y_lo])
+        x_lo, y_lo = x_lo[h], y_lo[h]
+        some = ((nonzero_x[t, np.minimum(x_lo + B, cx)] > nonzero_x[t, x_lo])
+                & (nonzero_y[t, np.minimum(y_lo + B, cy)] > nonzero_y[t, y_lo]))
         out[t[~some], win.hidden[h[~some]]] = 0.0
-        t, h = t[some], h[some]
-        # The window's nodes share a few block origins: their blocks, padded with zeros where
-        # they run past the values (where the weight is 0), are cut once per step.
+        t, h, x_lo, y_lo = t[some], h[some], x_lo[some], y_lo[some]
+        # Each node's block of the values, padded with zeros where it runs past them (where the
+        # weight is 0), is a B x B window of the padded values.
         padded = np.zeros((T, cx + B, cy + B))
         padded[:, :cx, :cy] = cell_values
-        blocks = np.stack([padded[:, a:a + B, b:b + B] for a, b in corners.tolist()], axis=1)     # (T, O, B, B)
-        out[t, win.hidden[h]] = (blocks[t, which[h]] * weight[h]).sum(axis=(1, 2))
+        blocks = np.lib.stride_tricks.sliding_window_view(padded, (B, B), axis=(1, 2))
+        out[t, win.hidden[h]] = (blocks[t, x_lo, y_lo] * weight[h]).sum(axis=(1, 2))
         return out
