@@ -6,6 +6,7 @@ polygon is wanted (Krishna's transit times, plots), and the two agree.
 """
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -75,6 +76,21 @@ def _cross(ox, oy, ax, ay, bx, by):
     return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
 
 
+@functools.lru_cache(maxsize=64)
+def _prepared(raw, m):
+    """Columns of m segments given as their bytes: x1, y1, x2, y2, x2 - x1, y2 - y1 and the bounding boxes.
+
+    segments_cross is called every step with the same few obstacles; what
+    depends on them alone is computed once.
+    """
+    seg = np.frombuffer(raw, dtype=float).reshape(m, 4)
+    ax, ay, bx, by = seg.T
+    cols = np.stack([ax, ay, bx, by, bx - ax, by - ay,
+                     np.minimum(ax, bx), np.maximum(ax, bx), np.minimum(ay, by), np.maximum(ay, by)])
+    cols.setflags(write=False)
+    return cols
+
+
 def segments_cross(p, q, segments):
     """(N, M) bool: does segment p[n]q[n] meet obstacle m (touching counts).
 
@@ -87,22 +103,25 @@ def segments_cross(p, q, segments):
     segments = as_segments(segments)
     if len(segments) == 0 or len(p) == 0:
         return np.zeros((len(p), len(segments)), dtype=bool)
-    px, py = p[:, 0:1], p[:, 1:2]
-    qx, qy = q[:, 0:1], q[:, 1:2]
-    ax, ay, bx, by = segments.T[:, None, :]
+    cols = _prepared(np.ascontiguousarray(segments, dtype=float).tobytes(), len(segments))
+    px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
     # Most moves are nowhere near an obstacle: disjoint bounding boxes settle them cheaply,
     # and the sign tests are done for the other pairs only.
-    near = ((np.minimum(px, qx) <= np.maximum(ax, bx)) & (np.minimum(ax, bx) <= np.maximum(px, qx))
-            & (np.minimum(py, qy) <= np.maximum(ay, by)) & (np.minimum(ay, by) <= np.maximum(py, qy)))
+    near = np.minimum(px, qx)[:, None] <= cols[7]
+    near &= cols[6] <= np.maximum(px, qx)[:, None]
+    near &= np.minimum(py, qy)[:, None] <= cols[9]
+    near &= cols[8] <= np.maximum(py, qy)[:, None]
     n, m = np.nonzero(near)
     if not len(n):
         return near
-    px, py, qx, qy = p[n, 0], p[n, 1], q[n, 0], q[n, 1]
-    ax, ay, bx, by = segments[m].T
-    d1 = _cross(ax, ay, bx, by, px, py)
-    d2 = _cross(ax, ay, bx, by, qx, qy)
-    d3 = _cross(px, py, qx, qy, ax, ay)
-    d4 = _cross(px, py, qx, qy, bx, by)
+    px, py, qx, qy = px[n], py[n], qx[n], qy[n]
+    ax, ay, bx, by, ex, ey = cols[:6, m]
+    ux, uy = qx - px, qy - py
+    # The sign tests of _cross(a, b, p), _cross(a, b, q), _cross(p, q, a) and _cross(p, q, b).
+    d1 = ex * (py - ay) - ey * (px - ax)
+    d2 = ex * (qy - ay) - ey * (qx - ax)
+    d3 = ux * (ay - py) - uy * (ax - px)
+    d4 = ux * (by - py) - uy * (bx - px)
     # Collinear pieces pass the sign test even when disjoint: the bounding boxes decide those.
     near[n, m] = (d1 * d2 <= 0) & (d3 * d4 <= 0)
     return near
