@@ -37,6 +37,7 @@ class Window:
     reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
     reach_t: np.ndarray        # (K,) the steps t and
     reach_h: np.ndarray        # (K,) hidden nodes h of reach, np.nonzero(reach)
+    reach_node: np.ndarray     # (K,) their window nodes, hidden[reach_h]
     segments: np.ndarray       # (M, 4) the obstacles a line of sight from a window node may meet
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
@@ -84,7 +85,7 @@ class Planner:
         self._rows, self._cols = {}, {}
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
-        # The occluded nodes' weights of the last windows planned with a peer's plan (about 300 kB each).
+        # The occluded nodes' weights of the last windows planned with a peer's plan (up to 1 MB each).
         self.sight_weights = functools.lru_cache(maxsize=32)(self._sight_weights)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
         self.static_path = functools.lru_cache(maxsize=16384)(self._static_path)
@@ -111,7 +112,8 @@ class Planner:
         return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(),
                       xy=self.local_xy + np.array([i0, j0]) * lat.cell, clear=clear, hidden=hidden,
                       nbr_t=nbr_t, segments=self.segments[near_x & near_y],
-                      reach=reach, reach_t=reach_t, reach_h=reach_h, base=self.base[rows, cols].ravel(),
+                      reach=reach, reach_t=reach_t, reach_h=reach_h,
+                      reach_node=hidden[reach_h], base=self.base[rows, cols].ravel(),
                       cells=(x0, x1, y0, y1), wx=wx, wy=wy, centre=n // 2, corner=(i0, j0))
 
     def _side(self, i0, axis):
@@ -168,14 +170,15 @@ class Planner:
     def _sight_weights(self, i0, j0):
         """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
 
-        Returns the weights (H, B, B) and each node's block origin in window
-        cells, x (H,) and y (H,). A weight is the node's own (its coverage
-        weights already vanish on cells past the area, so the window's bounds
-        would cut nothing).
+        In the order of (win.reach_t, win.reach_h): the weights (K, B, B) and
+        each node's block origin in window cells, x (K,) and y (K,). A weight
+        is the node's own (its coverage weights already vanish on cells past
+        the area, so the window's bounds would cut nothing).
         """
         win, lat = self.window(i0, j0), self.lattice
         x0, _, y0, _ = win.cells
-        gi, gj = win.gi[win.hidden // self.w], win.gj[win.hidden % self.w]
+        node = win.hidden[win.reach_h]
+        gi, gj = win.gi[node // self.w], win.gj[node % self.w]
         weight = lat.weight_x[gi][:, :, None] * lat.weight_y[gj][:, None, :] * lat.sight[gi, gj]
         x_lo, y_lo = lat.origin_x[gi] - x0, lat.origin_y[gj] - y0
         for a in (weight, x_lo, y_lo):
@@ -189,29 +192,19 @@ class Planner:
         obstacles instead sum over their blocks with their line-of-sight masks.
         Those sums are only done where the path can be (win.reach: the
         other entries cannot change the DP's path, so they keep the separable
-        value) and where the block holds a nonzero value (else the sum is 0).
+        value).
         """
         T, cx, cy = cell_values.shape
         B = self.lattice.block
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        t, h = win.reach_t, win.reach_h
-        if not len(t):
+        if not len(win.reach_t):
             return out
         weight, x_lo, y_lo = self.sight_weights(*win.corner)
-        # Rows and columns of each step's values holding a nonzero, counted up to each index.
-        nonzero_x = np.zeros((T, cx + 1), dtype=np.intp)
-        nonzero_y = np.zeros((T, cy + 1), dtype=np.intp)
-        np.cumsum(cell_values.any(axis=2), axis=1, out=nonzero_x[:, 1:])
-        np.cumsum(cell_values.any(axis=1), axis=1, out=nonzero_y[:, 1:])
-        x_lo, y_lo = x_lo[h], y_lo[h]
-        some = ((nonzero_x[t, np.minimum(x_lo + B, cx)] > nonzero_x[t, x_lo])
-                & (nonzero_y[t, np.minimum(y_lo + B, cy)] > nonzero_y[t, y_lo]))
-        out[t[~some], win.hidden[h[~some]]] = 0.0
-        t, h, x_lo, y_lo = t[some], h[some], x_lo[some], y_lo[some]
         # Each node's block of the values, padded with zeros where it runs past them (where the
-        # weight is 0), is a B x B window of the padded values.
+        # weight is 0), is a B x B window of the padded values: a strided view of them.
         padded = np.zeros((T, cx + B, cy + B))
         padded[:, :cx, :cy] = cell_values
-        blocks = np.lib.stride_tricks.sliding_window_view(padded, (B, B), axis=(1, 2))
-        out[t, win.hidden[h]] = (blocks[t, x_lo, y_lo] * weight[h]).sum(axis=(1, 2))
+        s0, s1, s2 = padded.strides
+        blocks = np.ndarray((T, cx + 1, cy + 1, B, B), buffer=padded, strides=(s0, s1, s2, s1, s2))
+        out[win.reach_t, win.reach_node] = (blocks[win.reach_t, x_lo, y_lo] * weight).sum(axis=(1, 2))
         return out
