@@ -145,13 +145,16 @@ class World:
         idx = np.nonzero(blocked)[0]
         if not len(idx):
             return new
-        sign = np.empty(len(idx))
-        walk = np.empty((len(idx), 2))
-        for n, i in enumerate(idx):
-            d = geometry.direction(self.obstacles[np.argmax(hits[i])])
-            v = t[i, 3:5]
-            sign[n] = self.target_follow[i] or (1.0 if np.dot(v, d) >= 0 else -1.0)
-            walk[n] = start[i] + sign[n] * np.hypot(*v) * d
+        # Along the first obstacle each step meets (geometry.direction, row by row).
+        d = self.obstacles[np.argmax(hits[idx], axis=1)]
+        d = d[:, 2:4] - d[:, 0:2]
+        d /= np.hypot(d[:, 0], d[:, 1])[:, None]
+        v = t[idx, 3:5]
+        # A target already walking keeps its direction; a newly blocked one takes the end its heading leans to.
+        sign = self.target_follow[idx]
+        for n in np.nonzero(sign == 0)[0]:
+            sign[n] = 1.0 if np.dot(v[n], d[n]) >= 0 else -1.0
+        walk = start[idx] + (sign * np.hypot(v[:, 0], v[:, 1]))[:, None] * d
         # The walks are tested all at once: each target's test is its own.
         back = geometry.segments_cross(start[idx], walk, self.obstacles).any(axis=1)
         sign[back] = -sign[back]
