@@ -624,17 +624,13 @@ class Krishna(Algorithm):
         covered = None
         peers = self._peer_nodes(obs, pos) if self.penalty > 0 else None
         if peers is not None:
-            covered = planner.covered_cells(win, *peers)
-            if not covered.any():
-                covered = None
+            covered, lost = planner.peer_loss(win, *peers)
         targets = np.asarray(obs.targets, dtype=float).reshape(-1, 5)
         if covered is None and not len(targets):
             return None
         values = np.repeat(win.base[None, :], T, axis=0)
         if covered is not None:
-            x0, x1, y0, y1 = win.cells
-            lost = covered * planner.model.expected[x0:x1, y0:y1]
-            values -= self.penalty * planner.seen_value(win, lost)
+            values -= self.penalty * lost
         if len(targets):
             values += self._target_values(targets, win, covered)
         return values

@@ -87,6 +87,8 @@ class Planner:
         self.window = functools.lru_cache(maxsize=4096)(self._window)
         # The occluded nodes' weights of the last windows planned with a peer's plan (up to 1 MB each).
         self.sight_weights = functools.lru_cache(maxsize=32)(self._sight_weights)
+        # Sensors and their peers often hold still: what the peers' plans take from a window is kept.
+        self._peer_loss = functools.lru_cache(maxsize=256)(self._peer_loss_of)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
         self.static_path = functools.lru_cache(maxsize=16384)(self._static_path)
         # Density cells from which a target may meet an obstacle within T steps.
@@ -166,6 +168,30 @@ class Planner:
         covered = np.zeros((self.horizon, x1 - x0, y1 - y0))
         np.maximum.at(covered, (t, rx[q, t, a], ry[q, t, b]), share[q, t, a, b])
         return covered
+
+    def peer_loss(self, win, nodes_i, nodes_j):
+        """(covered, lost) of higher-priority sensors at nodes (Q, T) for window win (both read-only).
+
+        covered is covered_cells (None when they see none of the window's
+        cells) and lost the D they see of it, seen from each window node
+        (seen_value of covered x D: the value the node loses at overlap
+        penalty 1).
+        """
+        return self._peer_loss(win.corner, np.ascontiguousarray(nodes_i, dtype=np.intp).tobytes(),
+                               np.ascontiguousarray(nodes_j, dtype=np.intp).tobytes())
+
+    def _peer_loss_of(self, corner, nodes_i, nodes_j):
+        win = self.window(*corner)
+        nodes_i = np.frombuffer(nodes_i, dtype=np.intp).reshape(-1, self.horizon)
+        nodes_j = np.frombuffer(nodes_j, dtype=np.intp).reshape(-1, self.horizon)
+        covered = self.covered_cells(win, nodes_i, nodes_j)
+        if not covered.any():
+            return None, None
+        x0, x1, y0, y1 = win.cells
+        lost = self.seen_value(win, covered * self.model.expected[x0:x1, y0:y1])
+        covered.setflags(write=False)
+        lost.setflags(write=False)
+        return covered, lost
 
     def _sight_weights(self, i0, j0):
         """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
