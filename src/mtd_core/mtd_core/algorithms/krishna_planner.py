@@ -87,6 +87,10 @@ class Planner:
         self.window = functools.lru_cache(maxsize=4096)(self._window)
         # The occluded nodes' weights of the last windows planned with a peer's plan (up to 1 MB each).
         self.sight_weights = functools.lru_cache(maxsize=32)(self._sight_weights)
+        # What each node covers and sees of its block, weight_x x weight_y x sight, filled in as
+        # nodes are met (untouched rows take no memory).
+        self._node_weight = np.zeros((lat.n[0] * lat.n[1], lat.block, lat.block))
+        self._weighted = np.zeros(lat.n[0] * lat.n[1], dtype=bool)
         # Sensors and their peers often hold still: what the peers' plans take from a window is kept.
         self._peer_loss = functools.lru_cache(maxsize=256)(self._peer_loss_of)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
@@ -161,8 +165,7 @@ class Planner:
         x0, x1, y0, y1 = win.cells
         rx = lat.origin_x[nodes_i][..., None] - x0 + self.ar             # (Q, T, B)
         ry = lat.origin_y[nodes_j][..., None] - y0 + self.ar
-        share = (lat.weight_x[nodes_i][..., :, None] * lat.weight_y[nodes_j][..., None, :]
-                 * lat.sight[nodes_i, nodes_j])                          # (Q, T, B, B)
+        share = self.node_weights(nodes_i, nodes_j)                      # (Q, T, B, B)
         ok = (share > 0) & ((rx >= 0) & (rx < x1 - x0))[..., :, None] & ((ry >= 0) & (ry < y1 - y0))[..., None, :]
         q, t, a, b = np.nonzero(ok)
         covered = np.zeros((self.horizon, x1 - x0, y1 - y0))
@@ -193,6 +196,17 @@ class Planner:
         lost.setflags(write=False)
         return covered, lost
 
+    def node_weights(self, i, j):
+        """(..., B, B) what the nodes (i, j) cover and see of their blocks (the lattice's weights x sight)."""
+        lat = self.lattice
+        flat = i * lat.n[1] + j
+        todo = flat[~self._weighted[flat]]
+        if len(todo):
+            ti, tj = np.divmod(todo, lat.n[1])
+            self._node_weight[todo] = lat.weight_x[ti][:, :, None] * lat.weight_y[tj][:, None, :] * lat.sight[ti, tj]
+            self._weighted[todo] = True
+        return self._node_weight[flat]
+
     def _sight_weights(self, i0, j0):
         """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
 
@@ -205,7 +219,7 @@ class Planner:
         x0, _, y0, _ = win.cells
         node = win.hidden[win.reach_h]
         gi, gj = win.gi[node // self.w], win.gj[node % self.w]
-        weight = lat.weight_x[gi][:, :, None] * lat.weight_y[gj][:, None, :] * lat.sight[gi, gj]
+        weight = self.node_weights(gi, gj)
         x_lo, y_lo = lat.origin_x[gi] - x0, lat.origin_y[gj] - y0
         for a in (weight, x_lo, y_lo):
             a.setflags(write=False)
