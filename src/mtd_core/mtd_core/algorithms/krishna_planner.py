@@ -35,6 +35,9 @@ class Window:
     clear: np.ndarray          # (n,) no occlusion near the node
     hidden: np.ndarray         # (H,) the window nodes that are not clear
     reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
+    reach_t: np.ndarray        # (K,) the steps t and
+    reach_h: np.ndarray        # (K,) hidden nodes h of reach, np.nonzero(reach)
+    reach_node: np.ndarray     # (K,) their window nodes, hidden[reach_h]
     segments: np.ndarray       # (M, 4) the obstacles a line of sight from a window node may meet
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
@@ -76,10 +79,20 @@ class Planner:
         # After step t + 1 a path from the window's centre is at most t + 1 moves away (sup norm).
         self.ring = np.maximum(np.abs(a), np.abs(b)).ravel()
         self.ar = np.arange(lat.block)
+        self.steps = np.arange(1, T + 1)[:, None]
+        # What a window needs of its rows alone (and of its columns alone) is kept per row (column):
+        # the lattice columns, the density cells they cover and their weights (see _side).
+        self._rows, self._cols = {}, {}
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
-        # The occluded nodes' weights of the last windows planned with a peer's plan (about 300 kB each).
+        # The occluded nodes' weights of the last windows planned with a peer's plan (up to 1 MB each).
         self.sight_weights = functools.lru_cache(maxsize=32)(self._sight_weights)
+        # What each node covers and sees of its block, weight_x x weight_y x sight, filled in as
+        # nodes are met (untouched rows take no memory).
+        self._node_weight = np.zeros((lat.n[0] * lat.n[1], lat.block, lat.block))
+        self._weighted = np.zeros(lat.n[0] * lat.n[1], dtype=bool)
+        # Sensors and their peers often hold still: what the peers' plans take from a window is kept.
+        self._peer_loss = functools.lru_cache(maxsize=256)(self._peer_loss_of)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
         self.static_path = functools.lru_cache(maxsize=16384)(self._static_path)
         # Density cells from which a target may meet an obstacle within T steps.
@@ -96,24 +109,40 @@ class Planner:
         n = w * w
         rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
         nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n)
-        gi, gj = self.column[rows], self.row[cols]
+        gi, near_x, x0, x1, wx = self._side(i0, 0)
+        gj, near_y, y0, y1, wy = self._side(j0, 1)
         clear = self.clear[rows, cols].ravel()
         hidden = np.nonzero(~clear)[0]
-        xy = self.local_xy + np.array([i0, j0]) * lat.cell
-        lo, hi = xy.min(axis=0) - self.half - 1.0, xy.max(axis=0) + self.half + 1.0
-        seg = self.segments
-        near = ((np.minimum(seg[:, 0], seg[:, 2]) <= hi[0]) & (np.maximum(seg[:, 0], seg[:, 2]) >= lo[0])
-                & (np.minimum(seg[:, 1], seg[:, 3]) <= hi[1]) & (np.maximum(seg[:, 1], seg[:, 3]) >= lo[1]))
-        x0, y0 = int(lat.origin_x[gi[0]]), int(lat.origin_y[gj[0]])
-        x1 = min(int(lat.origin_x[gi[-1]]) + lat.block, self.model.shape[0])
-        y1 = min(int(lat.origin_y[gj[-1]]) + lat.block, self.model.shape[1])
+        reach = self.ring[hidden] <= self.steps
+        reach_t, reach_h = np.nonzero(reach)
         return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(),
-                      xy=xy, clear=clear, hidden=hidden, nbr_t=nbr_t, segments=seg[near],
-                      reach=self.ring[hidden] <= np.arange(1, self.horizon + 1)[:, None],
-                      base=self.base[rows, cols].ravel(), cells=(x0, x1, y0, y1),
-                      wx=self._axis(lat.origin_x[gi] - x0, lat.weight_x[gi], x1 - x0),
-                      wy=self._axis(lat.origin_y[gj] - y0, lat.weight_y[gj], y1 - y0),
-                      centre=n // 2, corner=(i0, j0))
+                      xy=self.local_xy + np.array([i0, j0]) * lat.cell, clear=clear, hidden=hidden,
+                      nbr_t=nbr_t, segments=self.segments[near_x & near_y],
+                      reach=reach, reach_t=reach_t, reach_h=reach_h,
+                      reach_node=hidden[reach_h], base=self.base[rows, cols].ravel(),
+                      cells=(x0, x1, y0, y1), wx=wx, wy=wy, centre=n // 2, corner=(i0, j0))
+
+    def _side(self, i0, axis):
+        """What a window with padded corner i0 needs of its rows alone (axis 0, x) or columns (1, y).
+
+        Their lattice indices; which obstacles reach, along the axis, into the
+        span of the window's nodes widened by the FOV's half side and 1 (a line
+        of sight from a window node may meet only those that do along both
+        axes); the density cells c0 .. c1 the nodes cover, and their weights.
+        """
+        cache = self._rows if axis == 0 else self._cols
+        if i0 not in cache:
+            lat, w, seg = self.lattice, self.w, self.segments
+            g = (self.column if axis == 0 else self.row)[i0:i0 + w]
+            origin, weight = (lat.origin_x, lat.weight_x) if axis == 0 else (lat.origin_y, lat.weight_y)
+            xs = self.local_xy[:, axis] + np.float64(i0) * lat.cell
+            lo, hi = xs.min() - self.half - 1.0, xs.max() + self.half + 1.0
+            near = ((np.minimum(seg[:, axis], seg[:, axis + 2]) <= hi)
+                    & (np.maximum(seg[:, axis], seg[:, axis + 2]) >= lo))
+            c0 = int(origin[g[0]])
+            c1 = min(int(origin[g[-1]]) + lat.block, self.model.shape[axis])
+            cache[i0] = (g, near, c0, c1, self._axis(origin[g] - c0, weight[g], c1 - c0))
+        return cache[i0]
 
     def _static_path(self, i0, j0, first_move):
         win = self.window(i0, j0)
@@ -136,35 +165,65 @@ class Planner:
         x0, x1, y0, y1 = win.cells
         rx = lat.origin_x[nodes_i][..., None] - x0 + self.ar             # (Q, T, B)
         ry = lat.origin_y[nodes_j][..., None] - y0 + self.ar
-        share = (lat.weight_x[nodes_i][..., :, None] * lat.weight_y[nodes_j][..., None, :]
-                 * lat.sight[nodes_i, nodes_j])                          # (Q, T, B, B)
+        share = self.node_weights(nodes_i, nodes_j)                      # (Q, T, B, B)
         ok = (share > 0) & ((rx >= 0) & (rx < x1 - x0))[..., :, None] & ((ry >= 0) & (ry < y1 - y0))[..., None, :]
         q, t, a, b = np.nonzero(ok)
         covered = np.zeros((self.horizon, x1 - x0, y1 - y0))
         np.maximum.at(covered, (t, rx[q, t, a], ry[q, t, b]), share[q, t, a, b])
         return covered
 
+    def peer_loss(self, win, nodes_i, nodes_j):
+        """(covered, lost) of higher-priority sensors at nodes (Q, T) for window win (both read-only).
+
+        covered is covered_cells (None when they see none of the window's
+        cells) and lost the D they see of it, seen from each window node
+        (seen_value of covered x D: the value the node loses at overlap
+        penalty 1).
+        """
+        return self._peer_loss(win.corner, np.ascontiguousarray(nodes_i, dtype=np.intp).tobytes(),
+                               np.ascontiguousarray(nodes_j, dtype=np.intp).tobytes())
+
+    def _peer_loss_of(self, corner, nodes_i, nodes_j):
+        win = self.window(*corner)
+        nodes_i = np.frombuffer(nodes_i, dtype=np.intp).reshape(-1, self.horizon)
+        nodes_j = np.frombuffer(nodes_j, dtype=np.intp).reshape(-1, self.horizon)
+        covered = self.covered_cells(win, nodes_i, nodes_j)
+        if not covered.any():
+            return None, None
+        x0, x1, y0, y1 = win.cells
+        lost = self.seen_value(win, covered * self.model.expected[x0:x1, y0:y1])
+        covered.setflags(write=False)
+        lost.setflags(write=False)
+        return covered, lost
+
+    def node_weights(self, i, j):
+        """(..., B, B) what the nodes (i, j) cover and see of their blocks (the lattice's weights x sight)."""
+        lat = self.lattice
+        flat = i * lat.n[1] + j
+        todo = flat[~self._weighted[flat]]
+        if len(todo):
+            ti, tj = np.divmod(todo, lat.n[1])
+            self._node_weight[todo] = lat.weight_x[ti][:, :, None] * lat.weight_y[tj][:, None, :] * lat.sight[ti, tj]
+            self._weighted[todo] = True
+        return self._node_weight[flat]
+
     def _sight_weights(self, i0, j0):
         """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
 
-        Returns the weights (H, B, B), each node's block origin in window cells
-        (H, 2), the distinct origins (O, 2) and which of them each node has (H,).
+        In the order of (win.reach_t, win.reach_h): the weights (K, B, B) and
+        each node's block origin in window cells, x (K,) and y (K,). A weight
+        is the node's own (its coverage weights already vanish on cells past
+        the area, so the window's bounds would cut nothing).
         """
         win, lat = self.window(i0, j0), self.lattice
-        x0, x1, y0, y1 = win.cells
-        gi, gj = win.gi[win.hidden // self.w], win.gj[win.hidden % self.w]
-        rx = lat.origin_x[gi][:, None] - x0 + self.ar                         # (H, B)
-        ry = lat.origin_y[gj][:, None] - y0 + self.ar
-        okx = rx < x1 - x0
-        oky = ry < y1 - y0
-        weight = ((lat.weight_x[gi] * okx)[:, :, None] * (lat.weight_y[gj] * oky)[:, None, :]
-                  * lat.sight[gi, gj])
-        lo = np.stack([rx[:, 0], ry[:, 0]], axis=1)
-        keys, which = np.unique(lo[:, 0] * (y1 - y0 + 1) + lo[:, 1], return_inverse=True)
-        corners = np.stack(np.divmod(keys, y1 - y0 + 1), axis=1)
-        for a in (weight, lo, corners, which):
+        x0, _, y0, _ = win.cells
+        node = win.hidden[win.reach_h]
+        gi, gj = win.gi[node // self.w], win.gj[node % self.w]
+        weight = self.node_weights(gi, gj)
+        x_lo, y_lo = lat.origin_x[gi] - x0, lat.origin_y[gj] - y0
+        for a in (weight, x_lo, y_lo):
             a.setflags(write=False)
-        return weight, lo, corners, which
+        return weight, x_lo, y_lo
 
     def seen_value(self, win, cell_values):
         """(T, n): cell_values (T, cx, cy) over win.cells, weighted by what each node covers and sees.
@@ -173,29 +232,19 @@ class Planner:
         obstacles instead sum over their blocks with their line-of-sight masks.
         Those sums are only done where the path can be (win.reach: the
         other entries cannot change the DP's path, so they keep the separable
-        value) and where the block holds a nonzero value (else the sum is 0).
+        value).
         """
         T, cx, cy = cell_values.shape
         B = self.lattice.block
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        t, h = np.nonzero(win.reach)
-        if not len(t):
+        if not len(win.reach_t):
             return out
-        weight, lo, corners, which = self.sight_weights(*win.corner)
-        # Rows and columns of each step's values holding a nonzero, counted up to each index.
-        nonzero_x = np.zeros((T, cx + 1), dtype=np.intp)
-        nonzero_y = np.zeros((T, cy + 1), dtype=np.intp)
-        np.cumsum(cell_values.any(axis=2), axis=1, out=nonzero_x[:, 1:])
-        np.cumsum(cell_values.any(axis=1), axis=1, out=nonzero_y[:, 1:])
-        x_lo, y_lo = lo[h, 0], lo[h, 1]
-        x_hi, y_hi = np.minimum(x_lo + B, cx), np.minimum(y_lo + B, cy)
-        some = (nonzero_x[t, x_hi] > nonzero_x[t, x_lo]) & (nonzero_y[t, y_hi] > nonzero_y[t, y_lo])
-        out[t[~some], win.hidden[h[~some]]] = 0.0
-        t, h = t[some], h[some]
-        # The window's nodes share a few block origins: their blocks, padded with zeros where
-        # they run past the values (where the weight is 0), are cut once per step.
+        weight, x_lo, y_lo = self.sight_weights(*win.corner)
+        # Each node's block of the values, padded with zeros where it runs past them (where the
+        # weight is 0), is a B x B window of the padded values: a strided view of them.
         padded = np.zeros((T, cx + B, cy + B))
         padded[:, :cx, :cy] = cell_values
-        blocks = np.stack([padded[:, a:a + B, b:b + B] for a, b in corners.tolist()], axis=1)     # (T, O, B, B)
-        out[t, win.hidden[h]] = (blocks[t, which[h]] * weight[h]).sum(axis=(1, 2))
+        s0, s1, s2 = padded.strides
+        blocks = np.ndarray((T, cx + 1, cy + 1, B, B), buffer=padded, strides=(s0, s1, s2, s1, s2))
+        out[win.reach_t, win.reach_node] = (blocks[win.reach_t, x_lo, y_lo] * weight).sum(axis=(1, 2))
         return out
