@@ -5,7 +5,9 @@ resident memory of each agent process.
     .venv/bin/python benchmarks/distributed_speed.py [--steps 1000] [--bag] [--agents-per-process 1 5]
 
 With several --agents-per-process values, each algorithm runs once per value
-(K agent nodes to a process, `mtd launch --agents-per-process K`).
+(K agent nodes to a process, `mtd launch --agents-per-process K`). With
+--pingpong-each, every launch is put between two ping-pongs and its ratio is to
+their mean: on a host whose speed drifts, the ping-pong of the same minute.
 """
 
 import argparse
@@ -68,17 +70,24 @@ def main():
     parser.add_argument('--bag', action='store_true', help='also measure with the MCAP recorder on')
     parser.add_argument('--algorithms', nargs='+', default=['krishna', 'parker', 'sj'])
     parser.add_argument('--agents-per-process', type=int, nargs='+', default=[1], metavar='K')
+    parser.add_argument('--pingpong-each', action='store_true', help='a ping-pong before and after every launch')
     args = parser.parse_args()
     bare = bare_rate(5, 3000)
     print(f'bare 5-agent lockstep ping-pong (std_msgs/UInt64, reliable): {bare:.0f} ticks/s')
-    print(f'{"algorithm":<9} {"case":<8} {"K":>2} {"bag":<4} {"steps/s":>8} {"ratio":>6} {"agent proc MiB":>14} '
-          f'{"world MiB":>10} {"eval MiB":>9} {"bag KB/1000 steps":>18}')
+    print(f'{"algorithm":<9} {"case":<8} {"K":>2} {"bag":<4} {"steps/s":>8} {"ping-pong":>9} {"ratio":>6} '
+          f'{"agent proc MiB":>14} {"world MiB":>10} {"eval MiB":>9} {"bag KB/1000 steps":>18}')
     for algorithm in args.algorithms:
         for k, bag in [(k, bag) for k in args.agents_per_process for bag in ([False, True] if args.bag else [False])]:
             case = 'unknown' if algorithm == 'sj' else 'known'
             rate, agent, world, evaluator, size = measure(algorithm, case, args.steps, args.warmup, bag, k)
+            if args.pingpong_each:
+                after = bare_rate(5, 3000)
+                bare, reference = after, (bare + after) / 2
+            else:
+                reference = bare
             per_k = size / (args.steps + args.warmup) * 1000 / 1000 if bag else 0
-            print(f'{algorithm:<9} {case:<8} {k:>2} {"yes" if bag else "no":<4} {rate:8.0f} {rate / bare:6.2f} '
+            print(f'{algorithm:<9} {case:<8} {k:>2} {"yes" if bag else "no":<4} {rate:8.0f} {reference:9.0f} '
+                  f'{rate / reference:6.2f} '
                   f'{agent:14.0f} {world:10.0f} {evaluator:9.0f} {per_k:18.0f}')
     print(f'ping-pong again after the runs: {bare_rate(5, 3000):.0f} ticks/s')
 
