@@ -4,7 +4,8 @@ Step t: publish every sensor's observation (and, to whoever reads them,
 /clock, the ground truth and the views); wait until every live agent has
 sent its command for t and the evaluator has evaluated step t - 1 (it
 works in parallel with the agents); publish the step record of t (what
-the evaluator counts and records, in one message); advance. An agent silent for `agent_timeout`
+the evaluator counts and records, in one message); advance. An agent
+silent for `agent_timeout`
 seconds is reported on /mtd/events and is stationary from then on; one
 that answers later is told again that it is out, and is not re-admitted
 (its state is a step behind for good). A run that no agent joins does not
