@@ -190,8 +190,8 @@ async def watch(port, wanted, within):
     return client, abuser, old
 
 
-def sim_json():
-    proc = mtd('sim', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(STEPS),
+def sim_json(steps=STEPS):
+    proc = mtd('sim', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(steps),
                '--warmup', str(WARMUP), '--json')
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
@@ -260,12 +260,12 @@ def check_views(client, counts_at):
     assert obstacles.type == obstacles.LINE_LIST and obstacles.points
 
 
-def check_whole_and_equal_to_sim(proc, out, err):
+def check_whole_and_equal_to_sim(proc, out, err, steps=STEPS):
     """The launch exited 0 with a whole run whose k-histogram and A are `mtd sim`'s."""
     assert proc.returncode == 0, err
     result = json.loads(out)
     assert result['complete'] == [True] and result['dead'] == [[]]
-    assert {k: result[k] for k in ('k', 'A')} == {k: v for k, v in sim_json().items() if k in ('k', 'A')}
+    assert {k: result[k] for k in ('k', 'A')} == {k: v for k, v in sim_json(steps).items() if k in ('k', 'A')}
 
 
 def test_a_live_distributed_run_on_foxglove(tmp_path):
@@ -482,8 +482,9 @@ async def freeze_the_bridge(port, launcher):
     client = await (await Client.connect(port)).handshake()
     await client.subscribe(SERVED)
     await client.receive(2.0)                   # the bridge makes its readers within 0.2 s of the subscription
-    (bridge,) = [p for p in psutil.Process(launcher.pid).children()
-                 if any(part.endswith('mtd_evaluator/foxglove') for part in p.cmdline())]
+    (bridge,) = [p for p in psutil.Process(launcher.pid).children() if _runs(p, 'mtd_evaluator/foxglove')]
+    world = [p for p in psutil.Process(launcher.pid).children() if _runs(p, 'mtd_world/world')]
+    assert world and world[0].status() != psutil.STATUS_ZOMBIE, 'the run was over before the bridge was frozen'
     bridge.send_signal(signal.SIGSTOP)
     deadline = time.monotonic() + 5.0
     while bridge.status() != psutil.STATUS_STOPPED and time.monotonic() < deadline:
@@ -491,10 +492,21 @@ async def freeze_the_bridge(port, launcher):
     return client, bridge
 
 
+def _runs(process, executable):
+    """Whether `process` runs `executable` (a path's end); False for one that has exited meanwhile."""
+    try:
+        return any(part.endswith(executable) for part in process.cmdline())
+    except psutil.Error:
+        return False
+
+
 def test_a_frozen_bridge_with_every_reader_made_holds_up_nothing():
-    """Nothing waits for the bridge: a run whose bridge is stopped (SIGSTOP) still finishes, with mtd sim's result."""
-    port = free_port()
-    proc = start_mtd('launch', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(STEPS),
+    """Nothing waits for the bridge: a run whose bridge is stopped (SIGSTOP) still finishes, with mtd sim's result.
+
+    1500 steps (10 s and more): the lockstep must still be running when the bridge is frozen, 2 s after the
+    client subscribed."""
+    port, steps = free_port(), 1500
+    proc = start_mtd('launch', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(steps),
                      '--warmup', str(WARMUP), '--no-bag', '--json', '--foxglove', str(port))
     try:
         client, bridge = asyncio.run(freeze_the_bridge(port, proc))
@@ -502,5 +514,5 @@ def test_a_frozen_bridge_with_every_reader_made_holds_up_nothing():
         out, err = proc.communicate(timeout=120)
     finally:
         proc.kill()
-    check_whole_and_equal_to_sim(proc, out, err)
+    check_whole_and_equal_to_sim(proc, out, err, steps)
     assert not bridge.is_running()              # and the launcher still stopped it (SIGKILL after the grace)
