@@ -21,6 +21,7 @@ import hmac
 import os
 import re
 import struct
+import time
 from pathlib import Path
 
 from . import topics
@@ -186,17 +187,30 @@ class RunKey:
         return claimed, inner
 
 
+#: Seconds between two log lines of a node about the messages it drops.
+DROP_LOG_PERIOD_S = 5.0
+
+
 class DropCounter:
-    """Messages a node dropped, per (topic, claimed writer, kind): what the summary and the bag report."""
+    """Messages a node dropped, per (topic, claimed writer, kind): what the summary and the bag report.
+
+    It logs at most one line every DROP_LOG_PERIOD_S, and decides so itself:
+    rclpy's own throttle looks up its caller's frame on every call (1.5 ms
+    each, measured), which under a stranger's flood of a few hundred junk
+    messages a second left the agents no time to answer.
+    """
 
     def __init__(self, logger=None):
         self.counts = collections.Counter()
         self.logger = logger
+        self.logged_at = -DROP_LOG_PERIOD_S
 
     def add(self, topic, writer, kind, detail=''):
         self.counts[(topic, writer, kind)] += 1
-        if self.logger is not None:
-            self.logger.warning(f'dropped a message on {topic} ({kind}): {detail}', throttle_duration_sec=5.0)
+        now = time.monotonic()
+        if self.logger is not None and now - self.logged_at >= DROP_LOG_PERIOD_S:
+            self.logged_at = now
+            self.logger.warning(f'dropped a message on {topic} ({kind}): {detail}')
 
     def rows(self):
         return [{'topic': t, 'writer': w, 'kind': k, 'count': n} for (t, w, k), n in sorted(self.counts.items())]
