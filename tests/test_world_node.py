@@ -64,3 +64,18 @@ def test_a_short_step_said_for_another_sensor_is_a_wrong_sender(world):
     text = json.dumps({'sensor': 4, 'count': 1, 'event': 'short', 'step': 12, 'missing': [2]})
     node.on_join(String(data=key.seal_event(text, auth.sensor_name(3), topics.JOIN)))
     assert reported == [] and node.dropped.counts[(topics.JOIN, 'sensor_3', auth.WRONG_SENDER)] == 1
+
+
+def test_the_drop_counter_counts_every_drop_and_logs_one_line_a_period():
+    """rclpy's own throttle costs 1.5 ms a call: a flood must not reach the logger once per message."""
+    class Logger:
+        lines = []
+
+        def warning(self, text, **kwargs):
+            self.lines.append((text, kwargs))
+    logger = Logger()
+    counter = auth.DropCounter(logger)
+    for _ in range(1000):
+        counter.add(topics.PEERS, '?', auth.BAD_SEAL, 'junk')
+    assert counter.counts[(topics.PEERS, '?', auth.BAD_SEAL)] == 1000
+    assert logger.lines == [(f'dropped a message on {topics.PEERS} (bad seal): junk', {})]
