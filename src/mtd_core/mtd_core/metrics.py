@@ -63,10 +63,11 @@ class CountedStep:
 class StepCounter:
     """The k-histogram of each step, once its ground truth and all S observations are in.
 
-    The evaluator node counts with it as the messages arrive and `mtd
-    report` with it over the bag in the same order, so equal input gives
-    bit-identical histograms. `add_truth` and `add_observation` return the
-    CountedStep they complete, else None.
+    `mtd report` counts with it over a bag's ground truth and observations;
+    the evaluator node counts the same from the world's step record
+    (`Snapshot.detection_counts`), and the report checks that both agree.
+    `add_truth` and `add_observation` return the CountedStep they complete,
+    else None.
     """
 
     def __init__(self, n_sensors):
