@@ -1,7 +1,9 @@
 """The world node's own bookkeeping of what agents tell it, on a real node in this process (its leased domain)."""
 
 import json
+import time
 
+import numpy as np
 import pytest
 import rclpy
 from std_msgs.msg import String
@@ -39,6 +41,40 @@ def test_an_agents_drop_counts_are_kept_from_its_last_beacon_for_the_end_event(w
     node.on_join(beacon(key, 1, 1, event='alive', dropped=ROWS))
     node.on_join(beacon(key, 1, 2, event='alive', dropped=[dict(ROWS[0], count=9)]))
     assert node.agent_dropped == {1: [dict(ROWS[0], count=9)]}
+
+
+def at_last_step_with_every_command(node):
+    """The world deciding its last step, every live agent's command in (as `on_command` leaves it)."""
+    while node.world.step_index < node.total_steps - 1:
+        node.world.advance(np.zeros((node.scenario.n_sensors, 2)))
+    node.evaluator_live = False
+    node.step_started = node.stepping_since = time.monotonic()
+    node.snapshot = node.world.observe()
+    node.commands = {i: np.zeros(2) for i in node.live}
+
+
+def test_the_run_ends_only_once_every_agent_has_said_its_last_word_with_its_final_drop_counts(world):
+    node, key, reported = world
+    at_last_step_with_every_command(node)
+    node.try_advance()
+    for i in sorted(node.live)[:-1]:
+        node.on_join(beacon(key, i, 1, event='last', dropped=ROWS if i == 1 else []))
+    assert not node.finished.done()
+    node.on_join(beacon(key, max(node.live), 1, event='last', dropped=[]))
+    assert node.finished.done()
+    (end,) = [e for e in reported if e['event'] == 'end']
+    assert end['dead'] == [] and end['agents_dropped'] == {'1': ROWS}
+
+
+def test_an_agent_that_never_says_its_last_word_is_declared_dead(world):
+    node, key, reported = world
+    at_last_step_with_every_command(node)
+    for i in sorted(node.live)[1:]:
+        node.on_join(beacon(key, i, 1, event='last', dropped=[]))
+    node.step_started -= node.agent_timeout + 1
+    node.on_timer()
+    timeout, end = [e for e in reported if e['event'] in ('timeout', 'end')]
+    assert timeout['sensor'] == 0 and 'no last word' in timeout['reason'] and end['dead'] == [0]
 
 
 @pytest.mark.parametrize('rows', [

@@ -102,7 +102,7 @@ TABLE = (
     (SENSOR_POSES, 'geometry_msgs/msg/PoseArray', 'VIEW', 'world', 'RViz, Foxglove (sent only while read)', 'every sensor pose'),
     (MARKERS, 'visualization_msgs/msg/MarkerArray', 'VIEW', 'world', 'RViz, Foxglove (sent only while read)', 'sensors, FOV polygons, targets coloured by k, obstacles, the area'),
     (EVENTS, 'std_msgs/msg/String', 'LOCKSTEP', 'world', 'agents, evaluator', 'run events as JSON: start, agent timeouts, end'),
-    (JOIN, 'std_msgs/msg/String', 'LOCKSTEP', 'agents', 'world', "an agent's sealed 'ready' (JSON), once it can answer, then a counted 'alive' beacon twice a second"),
+    (JOIN, 'std_msgs/msg/String', 'LOCKSTEP', 'agents', 'world', "an agent's sealed 'ready' (JSON), once it can answer, then a counted 'alive' beacon twice a second and, after its last command, its 'last' word"),
 )
 
 PROFILES = {'CLOCK': CLOCK, 'LATCHED': LATCHED, 'LOCKSTEP': LOCKSTEP, 'VIEW': VIEW}

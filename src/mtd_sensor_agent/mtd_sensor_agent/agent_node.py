@@ -80,6 +80,7 @@ class SensorAgent(Node):
         self.pending = None
         self.pending_since = None
         self.decided = -1
+        self.last_step = None        # the run's last step, from the world's start event
         self.heard_world = None
         self.started = time.monotonic()
         self.forged_world = 0
@@ -132,6 +133,9 @@ class SensorAgent(Node):
 
         An 'alive' beacon carries what this agent has dropped so far, which the
         world passes on in its end event: nobody else reads an observation topic.
+
+        'last' once its last command is out: its final drop counts, which the
+        world waits for before it ends the run.
 
         Also 'short': a step decided without some live peer's message, which
         makes the run another than the one `mtd sim` gives; the world
@@ -222,6 +226,8 @@ class SensorAgent(Node):
             return
         if event['event'] == 'start':
             self.check_run(event.get('run'))
+            if isinstance(event.get('steps'), int):
+                self.last_step = event['steps'] - 1
         if event['event'] == 'abort':
             self.finished.set_result(f'the world aborted the run: {event.get("reason", "no reason given")}')
         if event['event'] == 'timeout' and event.get('sensor') == self.sensor_id and not self.finished.done():
@@ -275,6 +281,8 @@ class SensorAgent(Node):
             self.peer_pub.publish(self.key.seal(convert.peer_cloud(message), topics.PEERS, self.name))
         self.command_pub.publish(self.key.seal(convert.command_msg(step, self.sensor_id, displacement),
                                                topics.command_topic(self.sensor_id), self.name))
+        if step == self.last_step:
+            self.say('last', dropped=self.dropped.rows())
         for old in [s for s in self.inbox if s < step]:
             del self.inbox[old]
 

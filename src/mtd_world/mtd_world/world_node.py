@@ -85,6 +85,7 @@ class WorldNode(Node):
         self.alive_at = {}
         self.said = {}
         self.agent_dropped = {}      # sensor -> its drop rows, as its last beacon said
+        self.last_words = set()      # the agents that have said their 'last' (with their final drop rows)
         obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
         self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
         self.view_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
@@ -174,8 +175,11 @@ class WorldNode(Node):
         self.alive_at[sensor] = time.monotonic()
         if said.get('event') == 'short':
             self.report_short(sensor, said.get('step'), said.get('missing'))
-        if said.get('event') == 'alive' and said.get('dropped'):
+        if said.get('event') in ('alive', 'last') and said.get('dropped'):
             self.take_agent_drops(sensor, said['dropped'])
+        if said.get('event') == 'last':
+            self.last_words.add(sensor)
+            self.try_advance()
 
     def take_agent_drops(self, sensor, rows):
         """The latest drop counts an agent reports (its beacons carry them), kept for the end event."""
@@ -252,8 +256,20 @@ class WorldNode(Node):
         needed = self.world.step_index - 1
         return self.evaluator_live and needed >= self.first_step and self.evaluated < needed
 
+    def answered(self):
+        """The agents done with this step: their command in, and at the last step their 'last' word too.
+
+        An agent's drop counts ride in its beacons, twice a second; its 'last'
+        word, said once it has sent its last command, carries its final ones,
+        so what it dropped in the run's last half second is not lost.
+        """
+        done = set(self.commands)
+        if self.world.step_index == self.total_steps - 1:
+            done &= self.last_words
+        return done
+
     def try_advance(self):
-        if self.finished.done() or self.step_started is None or not self.live <= set(self.commands):
+        if self.finished.done() or self.step_started is None or not self.live <= self.answered():
             return
         if self.evaluator_behind():
             return
@@ -275,10 +291,13 @@ class WorldNode(Node):
                             reason=f'silent for {now - self.alive_at[i]:.1f} s after answering step {self.world.step_index}')
                 self.get_logger().error(f'sensor {i} went silent after step {self.world.step_index}: stationary from now on')
                 self.live.discard(i)
-        for i in sorted(self.live - set(self.commands)):
-            reason = f'no command within {self.agent_timeout} s'
-            forged = sum(n for (topic, _, kind), n in self.dropped.counts.items()
-                         if topic == topics.command_topic(i) and kind in (auth.BAD_SEAL, auth.WRONG_SENDER))
+        for i in sorted(self.live - self.answered()):
+            heard = topics.JOIN if i in self.commands else topics.command_topic(i)
+            reason = (f'no last word (its final drop counts) within {self.agent_timeout} s' if i in self.commands
+                      else f'no command within {self.agent_timeout} s')
+            forged = sum(n for (topic, writer, kind), n in self.dropped.counts.items()
+                         if topic == heard and kind in (auth.BAD_SEAL, auth.WRONG_SENDER)
+                         and (heard != topics.JOIN or writer == auth.sensor_name(i)))
             if forged:
                 reason += f' that verifies under the run key ({forged} dropped for their seal: a node with another key?)'
             self.report('timeout', sensor=i, step=self.world.step_index, reason=reason)
