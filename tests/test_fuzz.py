@@ -425,6 +425,23 @@ def test_fast_path_rows_of_any_kind_and_numbers_are_refused_or_decoded(n, seed, 
         one_line_error(str(exc))
 
 
+@given(st.one_of(st.binary(max_size=400), mutated(VALID['peer'])), st.integers(0, 8), st.integers(0, 2 ** 32 - 1))
+def test_the_evaluators_peer_check_refuses_what_the_agents_decoder_refuses(data, n, seed):
+    """`peer_sender` (the evaluator: step and sender only) and `decode_peer` (the agents) accept the same bytes."""
+    rows = np.frombuffer(np.random.default_rng(seed).bytes(n * ROW_DTYPE.itemsize), dtype=ROW_DTYPE)
+    for candidate in (data, cdr.encode_cloud(rows, 0, 100_000_000)):
+        outcomes = []
+        for check in (convert.peer_sender, convert.decode_peer):
+            try:
+                outcomes.append(check(candidate))
+            except convert.MessageError:
+                outcomes.append(None)
+        sender, message = outcomes
+        assert (sender is None) == (message is None)
+        if message is not None:
+            assert sender == (message.step, message.sensor_id)
+
+
 @given(st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=10),
                     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)),
        st.sampled_from(['', '[' * 100_000, '{"event": "x", "dead": ' + '[' * 5000, '1' * 5000]))

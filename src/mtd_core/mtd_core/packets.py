@@ -64,19 +64,24 @@ def encode_rows(msg):
     return rows
 
 
+def check_kinds(kinds):
+    """(is_target, is_plan) of a peer message's row kinds: its sender row first, then targets and plan points."""
+    if len(kinds) == 0 or kinds[0] != KIND_SELF:
+        raise ValueError('peer message does not start with its sender row')
+    is_target = kinds == KIND_TARGET
+    is_plan = kinds == KIND_PLAN
+    if not (is_target[1:] | is_plan[1:]).all():
+        raise ValueError('peer message has rows of unknown kind')
+    return is_target, is_plan
+
+
 def decode_rows(rows, step):
     """Inverse of `encode_rows`; raises ValueError on a malformed message."""
     rows = np.asarray(rows)
     if rows.dtype != ROW_DTYPE:
         raise ValueError('peer message rows have the wrong layout')
-    if len(rows) == 0 or rows[0]['kind'] != KIND_SELF:
-        raise ValueError('peer message does not start with its sender row')
     ints, floats = _columns(np.ascontiguousarray(rows))
-    kinds = ints[:, 0]
-    is_target = kinds == KIND_TARGET
-    is_plan = kinds == KIND_PLAN
-    if not (is_target[1:] | is_plan[1:]).all():
-        raise ValueError('peer message has rows of unknown kind')
+    is_target, is_plan = check_kinds(ints[:, 0])
     if not np.isfinite(floats[:, 1:5]).all():
         raise ValueError('peer message has non-finite numbers')
     targets = floats[is_target].copy()

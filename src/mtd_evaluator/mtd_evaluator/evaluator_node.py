@@ -178,13 +178,13 @@ class Evaluator(Node):
             if self.once(topic, sender, snapshot.step):
                 self.take_step(snapshot, commands, answered_last)
         elif topic == topics.PEERS:
-            message = convert.decode_peer(data)
-            if sender != auth.sensor_name(message.sensor_id) or not 0 <= message.sensor_id < self.n:
-                raise auth.SealError(auth.WRONG_SENDER, f'sealed by {sender}, speaks for {message.sensor_id}', sender)
-            if self.once(topic, sender, message.step):
-                self.meter.add(topics.AGENT_TO_AGENT, topic, message.sensor_id, len(data))
-                self.record(topic, data, message.step)
-                self.last_heard[('peer', message.sensor_id)] = message.step
+            step, sensor_id = convert.peer_sender(data)
+            if sender != auth.sensor_name(sensor_id) or not 0 <= sensor_id < self.n:
+                raise auth.SealError(auth.WRONG_SENDER, f'sealed by {sender}, speaks for {sensor_id}', sender)
+            if self.once(topic, sender, step):
+                self.meter.add(topics.AGENT_TO_AGENT, topic, sensor_id, len(data))
+                self.record(topic, data, step)
+                self.last_heard[('peer', sensor_id)] = step
                 self.finish_when_drained()
         elif topic == topics.OBSTACLES:
             if self.once(topic, sender, 0):
@@ -195,13 +195,15 @@ class Evaluator(Node):
         step = snapshot.step
         if self.recorder is not None:
             messages = convert.record_messages(snapshot, commands, answered_last, self.scenario, self.marker_period)
-        else:
-            messages = convert.observation_messages(snapshot, answered_last) + convert.command_messages(step, commands)
-        sensor_of = self.sensor_of
+            sizes = [(topic, len(msg)) for topic, msg in messages if topic in self.sensor_of]
+        else:       # nothing to record: the sizes alone (the commands are a few bytes to build)
+            messages = []
+            sizes = convert.observation_sizes(snapshot, answered_last) + [
+                (topic, len(msg)) for topic, msg in convert.command_messages(step, commands)]
+        for topic, size in sizes:
+            kind, sensor = self.sensor_of[topic]
+            self.meter.add(kind, topic, sensor, size)
         for topic, msg in messages:
-            if topic in sensor_of:
-                kind, sensor = sensor_of[topic]
-                self.meter.add(kind, topic, sensor, len(msg))
             self.record(topic, msg if isinstance(msg, bytes) else serialize_message(msg), step)
         for i in commands:
             self.last_heard[('cmd', i)] = step

@@ -75,8 +75,23 @@ if len(_FIELDS) != _SIZES_AT - 28 or any(_CLOUD0[28 + a:28 + b] != _FIELDS[a:b] 
 
 
 def _same_fields(data):
-    """The field table of `data` is the mtd row layout, whatever its padding bytes hold."""
-    return all(data[28 + a:28 + b] == _FIELDS[a:b] for a, b in _FIELD_SPANS)
+    """The field table of `data` is the mtd row layout, whatever its padding bytes hold.
+
+    Writers leave the same padding in message after message, so each table
+    found good is remembered (up to `_KNOWN_TABLES_MAX`, so junk cannot grow
+    the set) and the next message's table is one lookup.
+    """
+    table = data[28:_SIZES_AT]
+    if table in _known_tables:
+        return True
+    good = all(table[a:b] == _FIELDS[a:b] for a, b in _FIELD_SPANS)
+    if good and len(_known_tables) < _KNOWN_TABLES_MAX:
+        _known_tables.add(table)
+    return good
+
+
+_known_tables = set()
+_KNOWN_TABLES_MAX = 64
 
 
 #: Where a header stamp (int32 sec, uint32 nanosec) sits: a message's own header
@@ -95,6 +110,11 @@ def read_stamp_ns(data, offset=STAMP_AT):
     if sec < 0 or nsec >= 1_000_000_000:
         return None
     return sec * 1_000_000_000 + nsec
+
+
+def cloud_size(n_rows):
+    """len(encode_cloud(rows, ...)) of `n_rows` rows, without building them."""
+    return len(_CLOUD0) + n_rows * ROW_DTYPE.itemsize
 
 
 def encode_cloud(rows, sec, nanosec):

@@ -26,6 +26,7 @@ from mtd_core.packets import (
     KIND_TARGET,
     ROW_DTYPE,
     ROW_FIELDS,
+    check_kinds,
     decode_rows,
     encode_rows,
 )
@@ -63,10 +64,21 @@ def cloud_rows(data):
     step = step_of(_Stamp(sec, nanosec))
     if step is None:
         raise MessageError(f'stamp {sec}.{nanosec:09d} is not on a world step')
-    values = np.column_stack([rows['x'], rows['y'], rows['vx'], rows['vy']])
-    if not np.isfinite(values).all():
+    if not np.isfinite(_values(rows)).all():
         raise MessageError('point cloud holds non-finite numbers')
     return step, rows
+
+
+def _values(rows):
+    """The (n, 4) float64 x, y, vx, vy of contiguous `rows`, as a view (no copy)."""
+    return rows.view(np.uint8).reshape(len(rows), ROW_DTYPE.itemsize)[:, _VALUES_AT:].view('<f8')
+
+
+#: Where x, y, vx, vy start in a row: four float64 in a row, to its end.
+_VALUES_AT = ROW_DTYPE.fields['x'][1]
+if [ROW_DTYPE.fields[name][1] for name in ('x', 'y', 'vx', 'vy')] != [_VALUES_AT + 8 * k for k in range(4)] \
+        or ROW_DTYPE.itemsize != _VALUES_AT + 32:
+    raise ImportError('mtd_interfaces.convert: the row layout no longer ends in x, y, vx, vy')
 
 
 class _Stamp:
@@ -110,8 +122,12 @@ def _fill_targets(rows, targets):
 
 
 def _targets_of(rows):
+    """(N, 5) id, x, y, vx, vy of the TARGET rows."""
     t = rows[rows['kind'] == KIND_TARGET]
-    return np.column_stack([t['id'].astype(float), t['x'], t['y'], t['vx'], t['vy']]).reshape(-1, 5)
+    targets = np.empty((len(t), 5))
+    targets[:, 0] = t['id']
+    targets[:, 1:] = _values(t)
+    return targets
 
 
 def decode_targets(data):
@@ -135,13 +151,15 @@ def observation_cloud(step, sensor_id, position, targets, live_peers):
 def decode_observation(data):
     """(step, sensor_id, position, targets, live_peers) of an observation cloud."""
     step, rows = cloud_rows(data)
-    if len(rows) == 0 or rows[0]['kind'] != KIND_SELF or (rows['kind'][1:] == KIND_SELF).any():
+    kinds = rows['kind']
+    if len(rows) == 0 or kinds[0] != KIND_SELF or (kinds[1:] == KIND_SELF).any():
         raise MessageError('observation must start with exactly one sensor row')
-    if not np.isin(rows['kind'], (KIND_SELF, KIND_TARGET, KIND_LIVE)).all():
+    live_rows = kinds == KIND_LIVE
+    if not (live_rows[1:] | (kinds[1:] == KIND_TARGET)).all():
         raise MessageError('observation holds rows of unknown kind')
-    position = np.array([rows[0]['x'], rows[0]['y']])
-    live = tuple(int(i) for i in rows['id'][rows['kind'] == KIND_LIVE])
-    return step, int(rows[0]['id']), position, _targets_of(rows), live
+    position = _values(rows[:1])[0, :2].copy()
+    live = tuple(rows['id'][live_rows].tolist())
+    return step, int(rows['id'][0]), position, _targets_of(rows), live
 
 
 def peer_cloud(message):
@@ -154,6 +172,19 @@ def decode_peer(data):
         return decode_rows(rows, step)
     except ValueError as exc:
         raise MessageError(str(exc)) from None
+
+
+def peer_sender(data):
+    """(step, sensor_id) of peer message bytes, checked as `decode_peer` checks them, without building the message.
+
+    What the evaluator needs of a peer message it meters and records as sent.
+    """
+    step, rows = cloud_rows(data)
+    try:
+        check_kinds(rows['kind'])
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
+    return step, int(rows['id'][0])
 
 
 def step_record(snapshot, commands, answered_last):
@@ -200,35 +231,41 @@ def decode_step_record(data, n_sensors):
     kinds = rows['kind']
     known = (kinds >= 0) & (kinds < len(_RECORD_ORDER))
     order = np.where(known, _RECORD_ORDER[np.where(known, kinds, 0)], -1)
-    if (order < 0).any() or (np.diff(order) < 0).any():
+    if (order < 0).any() or (order[1:] < order[:-1]).any():
         raise MessageError('step record rows are not targets, sensors with what they saw, commands, live peers')
-    truth = rows[kinds == KIND_TARGET]
-    targets = _targets_of(truth)
-    ids = truth['id']
-    if len(np.unique(ids)) != len(ids):
+    ids = rows['id']
+    is_target = kinds == KIND_TARGET
+    truth_ids = ids[is_target]
+    targets = _targets_of(rows)
+    by_id = np.argsort(truth_ids, kind='stable')
+    sorted_ids = truth_ids[by_id]
+    if (sorted_ids[1:] == sorted_ids[:-1]).any():
         raise MessageError('step record names a target twice')
     selves = np.flatnonzero(kinds == KIND_SELF)
-    if len(selves) != n_sensors or (rows['id'][selves] != np.arange(n_sensors)).any():
+    if len(selves) != n_sensors or (ids[selves] != np.arange(n_sensors)).any():
         raise MessageError(f'step record must hold sensors 0..{n_sensors - 1} in order')
-    if n_sensors and selves[0] != len(truth):
+    if n_sensors and selves[0] != len(truth_ids):
         raise MessageError('step record has what a sensor saw before the sensor')
-    index_of = {int(t): n for n, t in enumerate(ids)}
+    seen_at = np.flatnonzero(kinds == KIND_SEEN)
+    seen_ids = ids[seen_at]
+    found = np.minimum(np.searchsorted(sorted_ids, seen_ids), max(len(sorted_ids) - 1, 0))
+    where = by_id[found] if len(sorted_ids) else np.zeros(0, dtype=int)
+    sensor_of = np.searchsorted(selves, seen_at) - 1          # the SELF row each SEEN row follows
+    same_sensor = sensor_of[1:] == sensor_of[:-1]
+    if len(seen_ids) and (not len(sorted_ids) or (sorted_ids[found] != seen_ids).any()
+                          or (same_sensor & (where[1:] <= where[:-1])).any()):
+        raise MessageError('step record: a sensor sees targets not in the ground truth, or out of order')
     seen = np.zeros((n_sensors, len(targets)), dtype=bool)
-    ends = list(selves[1:]) + [int((order <= 1).sum())]
-    for i, (start, end) in enumerate(zip(selves, ends)):
-        block = rows['id'][start + 1:end]
-        where = [index_of.get(int(t), -1) for t in block]
-        if -1 in where or (np.diff(where) <= 0).any():
-            raise MessageError(f'step record: sensor {i} sees targets not in the ground truth, or out of order')
-        seen[i, where] = True
-    sensors = np.column_stack([rows['x'][selves], rows['y'][selves]])
-    command_rows = rows[kinds == KIND_COMMAND]
-    live = tuple(int(i) for i in rows['id'][kinds == KIND_LIVE])
-    sensor_ids = [int(i) for i in command_rows['id']] + list(live)
-    if any(not 0 <= i < n_sensors for i in sensor_ids) or len(set(command_rows['id'])) != len(command_rows) \
+    seen[sensor_of, where] = True
+    sensors = _values(rows[selves])[:, :2].copy()
+    is_command = kinds == KIND_COMMAND
+    command_ids = ids[is_command].tolist()
+    live = tuple(ids[kinds == KIND_LIVE].tolist())
+    if any(not 0 <= i < n_sensors for i in command_ids + list(live)) or len(set(command_ids)) != len(command_ids) \
             or len(set(live)) != len(live):
         raise MessageError('step record names a sensor twice or one the run does not have')
-    commands = {int(r['id']): np.array([r['x'], r['y']]) for r in command_rows}
+    displacements = _values(rows[is_command])[:, :2].copy()
+    commands = dict(zip(command_ids, displacements))
     return Snapshot(step, sensors, targets, seen), commands, live
 
 
@@ -259,6 +296,13 @@ def observation_messages(snapshot, answered_last):
     return [(topics.observation_topic(i),
              observation_cloud(step, i, position, snapshot.visible_targets(i), [j for j in answered_last if j != i]))
             for i, position in enumerate(snapshot.sensors)]
+
+
+def observation_sizes(snapshot, answered_last):
+    """(topic, len(bytes)) of each observation `observation_messages` builds, from the row counts alone."""
+    answered = set(answered_last)
+    return [(topics.observation_topic(i), cdr.cloud_size(1 + int(seen.sum()) + len(answered - {i})))
+            for i, seen in enumerate(snapshot.seen)]
 
 
 #: What the world publishes at a step besides the observations, for viewers and the bag.
