@@ -57,7 +57,8 @@ class PingAgent(Node):
         self.sub = self.create_subscription(UInt64, '/ping/tick', lambda m: self.pub.publish(m), QOS)
 
 
-def bare_rate(agents=5, ticks=2000):
+def bare_rate(agents=5, ticks=2000, on_start=None):
+    """Ticks/s of the bare lockstep; `on_start(procs)` is called once its processes are started."""
     from mtd_bringup.processes import DomainLease, ProcessGroup, isolated_env
     with DomainLease() as lease, tempfile.TemporaryDirectory() as tmp:
         procs = ProcessGroup(isolated_env(lease.domain_id), tmp)
@@ -66,6 +67,8 @@ def bare_rate(agents=5, ticks=2000):
             for i in range(agents):
                 procs.start(f'agent_{i}', [sys.executable, __file__, 'agent', str(i)])
             procs.start('world', [sys.executable, __file__, 'world', str(agents), str(ticks), out])
+            if on_start is not None:
+                on_start(procs)
             if not procs.wait(['world'], 300):
                 raise RuntimeError('the ping-pong did not finish')
         finally:
