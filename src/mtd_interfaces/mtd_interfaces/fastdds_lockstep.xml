@@ -14,7 +14,7 @@
   a message more each way per delivery, which py-spy put at half of an
   agent's publish time. The periodic 100 ms heartbeat still repairs a lost
   sample, and a reader asks for a gap as soon as a later sample shows it.
-  Paired launches (benchmarks/step_cpu.py, 2026-12-17): 6 to 30 % less CPU
+  Paired launches (benchmarks/step_cpu.py, 2026-12-17): 6 to 29 % less CPU
   a step in all six pairs; under 10 % loss between hosts repairs wait a
   little longer (benchmarks/multihost_speed.py: 3.2 steps/s against 3.9),
   with the same numbers and no agent lost (docs/benchmarks.md).
