@@ -16,7 +16,7 @@ from mtd_bringup.launch import degraded_lines, launch_run, node_commands, parse_
 from mtd_bringup.processes import isolated_env, resolve_executable
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario, resolve_path
-from mtd_interfaces import auth
+from mtd_interfaces import auth, topics
 
 STEPS, WARMUP = 120, 30
 
@@ -67,6 +67,20 @@ def test_a_launch_with_two_agents_per_process_equals_mtd_sim_and_runs_five_proce
     # Each node of a group keeps its own name: its log lines carry it.
     log = (tmp_path / 'agents_2-3.log').read_text()
     assert '[mtd_agent_2]: sensor 2 runs parker' in log and '[mtd_agent_3]: sensor 3 runs parker' in log
+
+
+def test_five_sj_agents_in_one_process_equal_mtd_sim_and_the_evaluator_hears_every_packet(tmp_path):
+    """Every sensor in one process: the target packets between them stay in the process, and still reach the meter."""
+    scenario = load_scenario('standard')
+    summary = launch_run(scenario, str(resolve_path('standard').resolve()), 'unknown', 'sj', 4, 0, STEPS, WARMUP,
+                         None, keep_logs=tmp_path, agents_per_process=5)
+    assert summary['complete'] and summary['dead'] == [] and summary.get('degraded', []) == [], summary['events']
+    assert not summary.get('short'), summary['events']
+    np.testing.assert_array_equal(np.array(summary['counts']),
+                                  run_once(scenario, 'unknown', 'sj', 4, 0, STEPS, WARMUP).counts)
+    bandwidth = {(r['topic'], r['sender']): r['messages'] for r in summary['bandwidth']
+                 if r['topic'] == topics.PEERS}
+    assert bandwidth == {(topics.PEERS, i): STEPS for i in range(5)}    # the evaluator still hears them all
 
 
 def _launch(*args):
