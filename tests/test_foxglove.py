@@ -31,6 +31,7 @@ from mtd_bringup.processes import ProcessGroup, isolated_env, resolve_executable
 from mtd_core.engine import run_once
 from mtd_core.packets import FRAME_ID
 from mtd_core.scenario import load_scenario, resolve_path
+from mtd_evaluator.foxglove_node import BRIDGE_NICE
 from mtd_interfaces import auth, convert, topics
 from mtd_interfaces.bag import message_definition, read_bag
 from mtd_interfaces.live_view import SERVED
@@ -238,7 +239,7 @@ def check_views(client, counts_at):
         assert step not in histograms and msg.layout.dim[0].label == 'k'     # one per step, seal opened
         histograms[step] = counts
         np.testing.assert_array_equal(counts, counts_at(step))
-    # The evaluator offers its histograms only as the run starts, and the bridge, on idle CPU time, may match
+    # The evaluator offers its histograms only as the run starts, and the bridge, below the run in priority, may match
     # them a few steps late on a busy machine: from the first one served, at most a tenth is lost.
     served = sorted(histograms)
     assert served and served[0] <= WARMUP + STEPS // 2, served
@@ -461,7 +462,7 @@ def test_the_bridge_serves_only_what_the_run_key_opens(domain, tmp_path):
                                           *ros_args('mtd_foxglove', params)])
         client, forger_code = asyncio.run(watch_forger(port, forgers, key_file))
         threads = [int(t) for t in os.listdir(f'/proc/{bridge.pid}/task')]
-        assert len(threads) > 1 and {os.sched_getscheduler(t) for t in threads} == {os.SCHED_IDLE}
+        assert len(threads) > 1 and {os.getpriority(os.PRIO_PROCESS, t) for t in threads} == {BRIDGE_NICE}
     finally:
         forgers.stop()
         procs.stop()

@@ -12,9 +12,9 @@ nothing. It reads a topic only while some Foxglove client is subscribed to
 it (and /clock while any is), so a bridge nobody watches costs the run
 nothing but the latched obstacle map, which it always keeps. Its readers
 are best effort (a writer never waits for them to acknowledge), but for
-that map, and it runs under SCHED_IDLE (`yield_the_cpu`): it gets a core
-only when no process of the run wants it, so on a busy machine the view
-loses messages instead of the lockstep losing time.
+that map, and it runs at nice 10 (`yield_the_cpu`): below the run's
+processes, so on a busy machine the view loses messages before the lockstep
+loses much time, but never starved of the CPU it needs to follow the run.
 Messages go out at the sim time of the last /clock tick heard.
 """
 
@@ -135,19 +135,28 @@ class FoxgloveBridge(Node):
         super().destroy_node()
 
 
-def yield_the_cpu():
-    """Run only on CPU time no other process wants: every thread SCHED_IDLE (nice 19 where it is missing).
+#: The bridge's nice value: below the run's processes, never starved by them.
+BRIDGE_NICE = 10
 
-    The policy is a thread's, inherited by the threads it makes: this is called before the node is
-    made and again once it is (numpy's and the server's threads exist from their imports and its
-    start). A lower nice value was not enough: at nice 10 a launch on one core still ran 10 % slower
-    with a client watching (docs/benchmarks.md), the bridge waking on each histogram mid-step.
+
+def yield_the_cpu():
+    """Give way to the run's processes: every thread at nice BRIDGE_NICE.
+
+    Nice is a thread's, inherited by the threads it makes: this is called
+    before the node is made and again once it is (numpy's and the server's
+    threads exist from their imports and its start). SCHED_IDLE, tried
+    first, starves the bridge outright on a machine the run keeps busy: in
+    fresh-clone test runs on 2 cores it matched the evaluator's histograms
+    after a 150-step run had ended, and the world's markers at its last
+    steps. At nice 10 a watched launch on one shared core ran 0.90 of the
+    unwatched rate, against 0.94 under SCHED_IDLE, within the runs' spread
+    (docs/benchmarks.md).
     """
     for task in os.listdir('/proc/self/task'):
         try:
-            os.sched_setscheduler(int(task), os.SCHED_IDLE, os.sched_param(0))
-        except (AttributeError, OSError):
-            os.setpriority(os.PRIO_PROCESS, int(task), 19)
+            os.setpriority(os.PRIO_PROCESS, int(task), BRIDGE_NICE)
+        except OSError:
+            pass
 
 
 def main(args=None):
