@@ -47,6 +47,8 @@ FIRST_CONTACT_S = 180.0
 LAST_WORDS_S = 5.0
 #: How often an agent says it is alive (the world's ALIVE_PERIOD_S).
 ALIVE_PERIOD_S = 0.5
+#: How long a sharing agent waits to hear every peer's writer before it joins anyway.
+PEER_MATCH_S = 10.0
 
 
 class SensorAgent(Node):
@@ -124,6 +126,24 @@ class SensorAgent(Node):
         # publisher on this command topic must not look like this agent).
         self.join_pub = lockstep_pub(String, topics.JOIN)
         self.said = 0
+        self.built_at = time.monotonic()
+        self.alive_timer = None
+        self.join_when_matched()
+
+    def join_when_matched(self):
+        """Say 'join' (and start the beacons) once this agent hears every peer's writer on /mtd/peers.
+
+        The world starts when every agent has joined; an agent that joined
+        before it had matched a peer's writer could wait past `peer_timeout`
+        for that peer's first message while discovery catches up (10 % loss
+        between hosts did it). After PEER_MATCH_S it joins with what it has.
+        """
+        if self.alive_timer is not None:
+            return
+        if self.shares and time.monotonic() - self.built_at < PEER_MATCH_S:
+            reader = self.peer_sub if self.peer_reader is None else self.peer_reader.peer_sub
+            if reader.get_publisher_count() < self.scenario.n_sensors:
+                return
         self.say('join')
         self.alive_timer = self.create_timer(ALIVE_PERIOD_S, lambda: self.say('alive', dropped=self.dropped.rows()),
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -249,6 +269,8 @@ class SensorAgent(Node):
             self.finished.set_result(f'this agent\'s parameters disagree with the run: {"; ".join(differ)}')
 
     def on_timer(self):
+        if self.algorithm is not None:
+            self.join_when_matched()
         if not self.finished.done():
             since = self.heard_world if self.heard_world is not None else self.started
             limit = self.world_timeout if self.heard_world is not None else max(self.world_timeout, FIRST_CONTACT_S)
