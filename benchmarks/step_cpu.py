@@ -83,6 +83,11 @@ def pingpong_cpu(ticks):
     return sampler.stop(), rate
 
 
+def ms_per_unit(cpu_short, cpu_long, units):
+    """{process: CPU ms per step (or tick)} from the CPU seconds of a short and a long launch `units` apart."""
+    return {name: (cpu_long[name] - cpu_short.get(name, 0.0)) / units * 1e3 for name in cpu_long}
+
+
 def kind_of(name):
     return 'agents' if name.startswith('agent') else name
 
@@ -101,7 +106,7 @@ def main():
     print(f'{"algorithm":<9} {"K":>2} {"world":>7} {"evaluator":>9} {"agents":>7} {"busiest agent proc":>18} '
           f'{"all":>7} {"all / 2 cores":>13} {"measured ms/step":>16}')
     (cpu_a, rate_a), (cpu_b, rate_b) = (pingpong_cpu(ticks) for ticks in (3 * short, 3 * long))
-    per_tick = {name: (cpu_b[name] - cpu_a.get(name, 0.0)) / (3 * long - 3 * short) * 1e3 for name in cpu_b}
+    per_tick = ms_per_unit(cpu_a, cpu_b, 3 * long - 3 * short)
     agents = sum(ms for name, ms in per_tick.items() if kind_of(name) == 'agents')
     total = sum(per_tick.values())
     print(f'{"ping-pong":<9} {"":>2} {per_tick["world"]:7.2f} {"":>9} {agents:7.2f} '
@@ -111,7 +116,7 @@ def main():
         case = 'unknown' if algorithm == 'sj' else 'known'
         for k in args.agents_per_process:
             (cpu_a, wall_a), (cpu_b, wall_b) = (launch_cpu(algorithm, case, s, args.warmup, k) for s in (short, long))
-            per_step = {name: (cpu_b[name] - cpu_a.get(name, 0.0)) / (long - short) * 1e3 for name in cpu_b}
+            per_step = ms_per_unit(cpu_a, cpu_b, long - short)
             kinds = {}
             for name, ms in per_step.items():
                 kinds[kind_of(name)] = kinds.get(kind_of(name), 0.0) + ms
