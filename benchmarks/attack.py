@@ -17,19 +17,46 @@ import argparse
 import collections
 import json
 import os
+import selectors
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 ATTACKS = ('commands', 'histograms', 'peers', 'events', 'flood', 'replay', 'fake-seals')
 FLOOD = 10_000
+FLOOD_SLICE = 1000
+
+
+#: Announce itself every quarter second (Fast DDS: every 3 s). A participant that is there first is found by
+#: those that come after through its own announcements: with 3 s the run was sometimes over before it was.
+STRANGER_PARTICIPANT = '''
+    <participant profile_name="mtd_stranger" is_default_profile="true">
+      <rtps><builtin><discovery_config>
+        <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
+      </discovery_config></builtin></rtps>
+    </participant>'''
+
+
+def use_stranger_profile():
+    """The nodes' Fast DDS profile (fast repair: what it sends arrives within the run) and STRANGER_PARTICIPANT."""
+    import tempfile
+
+    from mtd_interfaces.node_main import FASTDDS_PROFILE
+
+    text = FASTDDS_PROFILE.read_text().replace('<profiles>', '<profiles>' + STRANGER_PARTICIPANT, 1)
+    path = Path(tempfile.mkdtemp(prefix='mtd-stranger-')) / 'fastdds.xml'
+    path.write_text(text)
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(path)
 
 
 def stranger(n_sensors, attacks, flood_topic, seconds):
     import numpy as np
     import rclpy
     from geometry_msgs.msg import TwistStamped
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import PointCloud2
     from std_msgs.msg import String, UInt32MultiArray
@@ -37,6 +64,7 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
     from mtd_core.packets import PeerMessage
     from mtd_interfaces import convert, topics
 
+    use_stranger_profile()
     rclpy.init()
     node = Node('mtd_agent_2')          # an agent's node name, taken
     qos = topics.LOCKSTEP
@@ -50,7 +78,7 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
     pubs.update({topics.observation_topic(i): p for i, p in enumerate(obs_pubs)})
     sent = collections.Counter()
     heard = collections.deque()
-    state = {'step': None, 'events_sent': False, 'flooded': False}
+    state = {'step': None, 'events_sent': False, 'flood': None, 'flooded': 0}
 
     def fake_seal(data, sender):
         """A seal of the right shape whose tag is not the run key's."""
@@ -70,6 +98,8 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
             step = convert.decode_observation(bytes(data))[0]
         except convert.MessageError:
             return
+        if state['step'] is not None and step <= state['step']:
+            return                              # an old one (its own replays among them)
         state['step'] = step
         if 'commands' in attacks:
             for i in range(n_sensors):
@@ -88,41 +118,48 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
                     f'sensor_{i}\0'.encode(), f'sensor_{i}#sensor_{i}#{os.urandom(16).hex()}##\0'.encode()))
             targets = convert.targets_cloud(step, np.zeros((0, 5)))
             send(topics.TARGETS, fake_seal(targets, 'world'))
-        if 'events' in attacks and step % 50 == 25 and not state['events_sent']:
+        if 'events' in attacks and step >= 25 and not state['events_sent']:
             state['events_sent'] = True
             send(topics.EVENTS, serialize_message(convert.event_msg('timeout', sensor=1, step=step, reason='forged')))
             send(topics.EVENTS, serialize_message(convert.event_msg('end', steps=step, dead=[0, 1, 2, 3, 4])))
             send(topics.EVENTS, serialize_message(String(data=json.dumps({'event': 'end', 'seal': 'world#' + '0' * 32}))))
-        if 'flood' in attacks and step % 50 == 40 and not state['flooded']:
-            state['flooded'] = True
-            flood = convert.command_msg(step, 1, (9.0, 9.0))
-            own.add(hash(flood))
-            for _ in range(FLOOD):
-                pubs[flood_topic].publish(flood)
-            sent[flood_topic] += FLOOD
+        if 'flood' in attacks and step >= 40 and state['flood'] is None:
+            state['flood'] = convert.command_msg(step, 1, (9.0, 9.0))
+            own.add(hash(state['flood']))
 
     def remember(topic):
         def on_raw(data):
             data = bytes(data)
             if 'replay' in attacks and hash(data) not in own:
                 own.add(hash(data))
-                heard.append((time.monotonic(), topic, data))
+                heard.append((state['step'] if state['step'] is not None else -1, topic, data))
         return on_raw
 
+    # It keeps only the newest of what it hears: a stranger that fell behind the run on a busy machine
+    # forged and replayed for steps long gone, after the nodes it attacked had stopped counting.
+    newest = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+    recent = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
     subs = [node.create_subscription(PointCloud2, topics.observation_topic(i), remember(topics.observation_topic(i)),
-                                     topics.LOCKSTEP_IN, raw=True) for i in range(n_sensors)]
-    subs.append(node.create_subscription(PointCloud2, topics.observation_topic(0), on_observation, topics.LOCKSTEP_IN,
-                                         raw=True))
+                                     recent, raw=True) for i in range(n_sensors)]
+    subs.append(node.create_subscription(PointCloud2, topics.observation_topic(0), on_observation, newest, raw=True))
     for topic, msg_type in [(topics.PEERS, PointCloud2), (topics.TARGETS, PointCloud2), (topics.HISTOGRAM, UInt32MultiArray),
                             *((topics.command_topic(i), TwistStamped) for i in range(n_sensors))]:
-        subs.append(node.create_subscription(msg_type, topic, remember(topic), topics.LOCKSTEP_IN, raw=True))
+        subs.append(node.create_subscription(msg_type, topic, remember(topic), recent, raw=True))
+    executor = SingleThreadedExecutor()      # one, kept: rclpy.spin_once re-adds the node and rebuilds the wait
+    executor.add_node(node)                  # set each call, which left the stranger behind the run
     deadline = time.monotonic() + seconds
+    print('ready', flush=True)
     try:
         while time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.01)
-            while heard and time.monotonic() - heard[0][0] > 0.5:      # half a second later: some steps on
-                _, topic, data = heard.popleft()
+            executor.spin_once(timeout_sec=0.01)
+            while heard and state['step'] is not None and state['step'] >= heard[0][0] + 2:
+                _, topic, data = heard.popleft()           # two steps on: what it heard is decided by then
                 send(topic, data)
+            if state['flood'] is not None and state['flooded'] < FLOOD:
+                for _ in range(FLOOD_SLICE):            # in slices, so that the replays go on meanwhile
+                    pubs[flood_topic].publish(state['flood'])
+                sent[flood_topic] += FLOOD_SLICE
+                state['flooded'] += FLOOD_SLICE
     except KeyboardInterrupt:
         pass
     finally:
@@ -131,10 +168,33 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
         rclpy.try_shutdown()
 
 
+def start_stranger(domain_id, n_sensors=5, attacks=(), seconds=600.0, ready_timeout=120.0):
+    """The stranger in `domain_id`, once it is listening: started with the run, it was late on a busy machine.
+
+    Its stdout's last line, once it is sent SIGINT, is what it sent per topic (JSON).
+    """
+    from mtd_bringup.processes import isolated_env
+
+    proc = subprocess.Popen([sys.executable, __file__, '--stranger', '--sensors', str(n_sensors), '--seconds',
+                             str(seconds), *attacks], env=isolated_env(domain_id), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    if not selectors_ready(proc.stdout, ready_timeout) or proc.stdout.readline().strip() != 'ready':
+        proc.kill()
+        raise RuntimeError(f'the stranger did not start: {proc.communicate()[1].strip()[-500:]}')
+    return proc
+
+
+def selectors_ready(stream, timeout):
+    """Whether `stream` has something to read within `timeout` seconds."""
+    with selectors.DefaultSelector() as selector:
+        selector.register(stream, selectors.EVENT_READ)
+        return bool(selector.select(timeout))
+
+
 def table():
     """Launch a clean and an attacked run; print what the stranger sent and what each run reported."""
     from mtd_bringup.launch import launch_run
-    from mtd_bringup.processes import isolated_env
+    from mtd_bringup.processes import DomainLease
     from mtd_core.scenario import load_scenario, resolve_path
 
     scenario = load_scenario('standard')
@@ -142,17 +202,13 @@ def table():
     rows = []
     for algorithm, case in (('sj', 'unknown'), ('krishna', 'known'), ('parker', 'unknown')):
         clean = launch_run(scenario, path, case, algorithm, 7, 0, 300, 100, None)
-        started = []
-
-        def start(domain_id, procs):
-            started.append(subprocess.Popen([sys.executable, __file__, '--stranger', '--sensors', str(scenario.n_sensors),
-                                             '--seconds', '600'], env=isolated_env(domain_id),
-                                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True))
-        attacked = launch_run(scenario, path, case, algorithm, 7, 0, 300, 100, None, on_start=start)
-        out = ''
-        for p in started:
-            p.send_signal(2)
-            out, _ = p.communicate(timeout=30)
+        with DomainLease() as lease:
+            stranger_proc = start_stranger(lease.domain_id, scenario.n_sensors)
+            try:
+                attacked = launch_run(scenario, path, case, algorithm, 7, 0, 300, 100, None, domain_id=lease.domain_id)
+            finally:
+                stranger_proc.send_signal(2)
+                out, _ = stranger_proc.communicate(timeout=30)
         sent = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
         dropped = collections.Counter()
         for row in attacked['dropped']:
