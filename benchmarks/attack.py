@@ -21,33 +21,10 @@ import selectors
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 ATTACKS = ('commands', 'histograms', 'peers', 'events', 'flood', 'replay', 'fake-seals')
 FLOOD = 10_000
 FLOOD_SLICE = 1000
-
-
-#: Announce itself every quarter second (Fast DDS: every 3 s). A participant that is there first is found by
-#: those that come after through its own announcements: with 3 s the run was sometimes over before it was.
-STRANGER_PARTICIPANT = '''
-    <participant profile_name="mtd_stranger" is_default_profile="true">
-      <rtps><builtin><discovery_config>
-        <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
-      </discovery_config></builtin></rtps>
-    </participant>'''
-
-
-def use_stranger_profile():
-    """The nodes' Fast DDS profile (fast repair: what it sends arrives within the run) and STRANGER_PARTICIPANT."""
-    import tempfile
-
-    from mtd_interfaces.node_main import FASTDDS_PROFILE
-
-    text = FASTDDS_PROFILE.read_text().replace('<profiles>', '<profiles>' + STRANGER_PARTICIPANT, 1)
-    path = Path(tempfile.mkdtemp(prefix='mtd-stranger-')) / 'fastdds.xml'
-    path.write_text(text)
-    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = os.environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(path)
 
 
 def stranger(n_sensors, attacks, flood_topic, seconds):
@@ -63,8 +40,9 @@ def stranger(n_sensors, attacks, flood_topic, seconds):
 
     from mtd_core.packets import PeerMessage
     from mtd_interfaces import convert, topics
+    from mtd_interfaces.node_main import use_lockstep_profile
 
-    use_stranger_profile()
+    use_lockstep_profile()                    # the nodes' profile: fast repair, found at once
     rclpy.init()
     node = Node('mtd_agent_2')          # an agent's node name, taken
     qos = topics.LOCKSTEP

@@ -231,7 +231,7 @@ def check_abuse_was_harmless(abuser, old):
         check_channels(old)
 
 
-def check_views(client, counts_at):
+def check_views(client, counts_at, steps=STEPS):
     """Histograms decode to the counts of their step; markers colour each target by the k of that step."""
     histograms = {}
     for _, msg in client.decoded(topics.HISTOGRAM):
@@ -242,15 +242,15 @@ def check_views(client, counts_at):
     # The evaluator offers its histograms only as the run starts, and the bridge, below the run in priority, may match
     # them a few steps late on a busy machine: from the first one served, at most a tenth is lost.
     served = sorted(histograms)
-    assert served and served[0] <= WARMUP + STEPS // 2, served
-    assert len(served) >= 0.9 * (WARMUP + STEPS - served[0]), served
+    assert served and served[0] <= WARMUP + steps // 2, served
+    assert len(served) >= 0.9 * (WARMUP + steps - served[0]), served
     colours = np.array(convert.K_COLOURS, dtype=np.float32)
     markers = client.decoded(topics.MARKERS)
     # Markers go out every 10 steps, and the bridge reads them only from the client's subscription on:
     # at 130 steps/s the reader's matching can take the first few. From the first one served, none is lost.
     marker_steps = [topics.step_of(array.markers[0].header.stamp) for _, array in markers]
-    assert marker_steps and marker_steps[0] <= WARMUP + STEPS // 2, marker_steps
-    assert marker_steps == list(range(marker_steps[0], WARMUP + STEPS, 10)), marker_steps
+    assert marker_steps and marker_steps[0] <= WARMUP + steps // 2, marker_steps
+    assert marker_steps == list(range(marker_steps[0], WARMUP + steps, 10)), marker_steps
     for _, array in markers:
         by_ns = {m.ns: m for m in array.markers}
         assert {'sensors', 'targets', 'fov', 'obstacles', 'area'} <= set(by_ns)
@@ -274,21 +274,27 @@ def check_whole_and_equal_to_sim(proc, out, err, steps=STEPS):
     assert {k: result[k] for k in ('k', 'A')} == {k: v for k, v in sim_json(steps).items() if k in ('k', 'A')}
 
 
+#: Long enough for the bridge to be serving before half of it is over: it starts with the run, below it in
+#: priority, and the client subscribes only once it listens; on a quiet host 150 steps were over in 1.5 s, and
+#: the first histogram came at step 143 to 146 in 3 of 5 trials (none at all in one).
+LIVE_STEPS = 600
+
+
 def test_a_live_distributed_run_on_foxglove(tmp_path):
     scenario = load_scenario('standard')
-    engine = run_once(scenario, CASE, ALGORITHM, SEED, 0, STEPS, WARMUP).counts
+    engine = run_once(scenario, CASE, ALGORITHM, SEED, 0, LIVE_STEPS, WARMUP).counts
     port, bag = free_port(), tmp_path / 'run.mcap'
-    proc = start_mtd('launch', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(STEPS),
+    proc = start_mtd('launch', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(LIVE_STEPS),
                      '--warmup', str(WARMUP), '--bag', str(bag), '--json', '--foxglove', str(port))
     try:
         client, abuser, old = asyncio.run(watch(port, SERVED, within=150.0))
         out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    check_whole_and_equal_to_sim(proc, out, err)
+    check_whole_and_equal_to_sim(proc, out, err, LIVE_STEPS)
     check_channels(client)
     check_abuse_was_harmless(abuser, old)
-    check_views(client, lambda step: engine[step - WARMUP])
+    check_views(client, lambda step: engine[step - WARMUP], LIVE_STEPS)
     # What the bridge served is what the evaluator recorded: the same bytes, seals opened. Fast DDS pads some
     # deliveries to 4 bytes and not others (auth._tag), so each reader may hold a copy with its own padding.
     # The bag's poses and markers are rebuilt by the evaluator from the world's step records, with the world's own

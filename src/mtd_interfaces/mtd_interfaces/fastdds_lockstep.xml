@@ -8,11 +8,27 @@
   declared healthy agents dead at a 5 s agent timeout
   (benchmarks/multihost_speed.py). 100 ms, not less: a 50 ms heartbeat cost
   the loss-free lockstep about 9 % of its steps/s, 100 ms nothing measurable.
+  Participants announce themselves every second (Fast DDS: every 3 s). On
+  localhost a participant that came first was found by a newcomer only at its
+  next announcement in more than half the trials, 2.3 s late (the newcomer's own
+  initial announcements, even 20 of them, did not help): one launch in 10 to
+  20 started 3 to 10 s late, a live view or a stranger started with a short
+  run could miss it. With 1 s: found within 0.36 s in 20 of 20
+  (benchmarks/discovery.py; docs/benchmarks.md, "Discovery").
   mtd_interfaces.node_main points FASTRTPS_DEFAULT_PROFILES_FILE here unless
   the user set it.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="mtd_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement><sec>1</sec><nanosec>0</nanosec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="mtd_lockstep_writer" is_default_profile="true">
       <times>
         <initialHeartbeatDelay><sec>0</sec><nanosec>10000000</nanosec></initialHeartbeatDelay>
