@@ -6,7 +6,11 @@ Host A runs the world and the evaluator, B agents 0-2, C agents 3-4, on one subn
 each host with its own /dev/shm, so everything between hosts goes over UDP. Loss is dropped packets each
 way on every host's link (tc clsact + BPF, tests/netns.py). The rate is the world's own: measured steps
 over the wall time of the lockstep (the end event's wall_s; start-up and warm-up are not in it).
-`--no-profile` adds the 10 % case with Fast DDS's default heartbeat (3 s) instead of mtd's (50 ms).
+`--no-profile` adds the 10 % case with Fast DDS's default heartbeat (3 s) instead of mtd's (100 ms).
+
+    sudo .venv/bin/python benchmarks/multihost_speed.py --against OTHER.xml [--pairs 3] [--loss 0.1]
+
+instead runs alternating pairs of the 3-host lossy case: mtd's Fast DDS profile, and OTHER.xml.
 """
 
 import argparse
@@ -50,14 +54,37 @@ def run(args, key, hosts, loss, env_extra=None):
     return args.steps / result['wall_s'][0], result['dead'][0], result['k']
 
 
+def pairs(args):
+    """Alternating 3-host runs at `args.loss`: mtd's profile and `args.against`, in turn first."""
+    other = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(args.against.resolve()),
+             'FASTDDS_DEFAULT_PROFILES_FILE': str(args.against.resolve())}
+    with tempfile.TemporaryDirectory() as tmp:
+        key = auth.write_key_file(Path(tmp) / 'run.key')
+        print(f'{args.algorithm}/{args.case}, standard scenario, {args.steps} measured steps, 3 hosts, '
+              f'{args.loss:.0%} loss')
+        print('| pair | profile | steps/s | dead | k |')
+        print('|---|---|---|---|---|')
+        for i in range(args.pairs):
+            order = [('fastdds_lockstep.xml', None), (args.against.name, other)]
+            for label, env_extra in (order if i % 2 == 0 else order[::-1]):
+                rate, dead, k = run(args, key, 3, args.loss, env_extra)
+                print(f'| {i} | {label} | {rate:.2f} | {dead} | {k} |', flush=True)
+    return 0
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--steps', type=int, default=600)
     parser.add_argument('--algorithm', default='sj')
     parser.add_argument('--case', default='unknown')
     parser.add_argument('--no-profile', action='store_true', help="also run 10 %% loss with Fast DDS's defaults")
+    parser.add_argument('--against', type=Path, help='a Fast DDS profile to compare with in alternating pairs')
+    parser.add_argument('--pairs', type=int, default=3)
+    parser.add_argument('--loss', type=float, default=0.1)
     args = parser.parse_args()
     netns.sweep_stale()
+    if args.against is not None:
+        return pairs(args)
     cases = [('one host', 1, 0.0, None), ('3 hosts', 3, 0.0, None), ('3 hosts, 1 % loss', 3, 0.01, None),
              ('3 hosts, 10 % loss', 3, 0.1, None)]
     if args.no_profile:
