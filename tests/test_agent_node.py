@@ -11,6 +11,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
+from mtd_bringup.processes import ros_args
 from mtd_core.scenario import load_scenario
 from mtd_interfaces import auth, convert, topics
 from mtd_sensor_agent.agent_node import SensorAgent
@@ -19,8 +20,7 @@ from mtd_sensor_agent.agent_node import SensorAgent
 @pytest.fixture
 def agent(tmp_path):
     key_path = auth.write_key_file(tmp_path / 'run.key')
-    rclpy.init(args=['--ros-args', '-p', 'scenario:=standard', '-p', 'algorithm:=sj', '-p', 'sensor_id:=0',
-                     '-p', f'run_key_file:={key_path}'])
+    rclpy.init(args=ros_args(None, {'scenario': 'standard', 'algorithm': 'sj', 'sensor_id': 0, 'run_key_file': key_path}))
     node = SensorAgent()
     world = rclpy.create_node('fake_world')
     executor = SingleThreadedExecutor()

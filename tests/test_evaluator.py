@@ -7,6 +7,7 @@ import pytest
 import rclpy
 
 from mtd_bringup.launch import degraded_lines
+from mtd_bringup.processes import ros_args
 from mtd_core.engine import world_rng
 from mtd_core.packets import PeerMessage
 from mtd_core.world import World
@@ -19,9 +20,8 @@ STEPS, WARMUP = 3, 10
 @pytest.fixture
 def evaluator(tmp_path):
     key = auth.write_key_file(tmp_path / 'run.key')
-    rclpy.init(args=['--ros-args', '-p', 'scenario:=standard', '-p', 'algorithm:=parker', '-p', f'steps:={STEPS}',
-                     '-p', f'warmup:={WARMUP}', '-p', f'run_key_file:={key}',
-                     '-p', f'summary_path:={tmp_path / "summary.json"}'])
+    rclpy.init(args=ros_args(None, {'scenario': 'standard', 'algorithm': 'parker', 'steps': STEPS, 'warmup': WARMUP,
+                                    'run_key_file': key, 'summary_path': tmp_path / 'summary.json'}))
     node = Evaluator()
     try:
         yield node

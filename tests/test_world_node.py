@@ -8,6 +8,7 @@ import pytest
 import rclpy
 from std_msgs.msg import String
 
+from mtd_bringup.processes import ros_args
 from mtd_interfaces import auth, topics
 from mtd_world.world_node import MAX_DROP_ROWS, WorldNode
 
@@ -15,8 +16,7 @@ from mtd_world.world_node import MAX_DROP_ROWS, WorldNode
 @pytest.fixture
 def world(tmp_path):
     key_path = auth.write_key_file(tmp_path / 'run.key')
-    rclpy.init(args=['--ros-args', '-p', 'scenario:=standard', '-p', 'steps:=3', '-p', 'warmup:=10',
-                     '-p', f'run_key_file:={key_path}'])
+    rclpy.init(args=ros_args(None, {'scenario': 'standard', 'steps': 3, 'warmup': 10, 'run_key_file': key_path}))
     node = WorldNode()
     reported = []
     node.report = lambda event, **fields: reported.append({'event': event, **fields})
