@@ -36,5 +36,3 @@ def test_the_profile_sets_what_its_comment_says():
             ''.join(n.data for n in node.getElementsByTagName('nanosec')[0].childNodes)
     assert text('leaseAnnouncement') == ('1', '0')
     assert text('heartbeatPeriod') == ('0', '100000000')
-    (piggyback,) = doc.getElementsByTagName('disable_heartbeat_piggyback')
-    assert piggyback.firstChild.data == 'true'

@@ -8,7 +8,7 @@
   declared healthy agents dead at a 5 s agent timeout
   (benchmarks/multihost_speed.py). 100 ms, not less: a 50 ms heartbeat cost
   the loss-free lockstep about 9 % of its steps/s, 100 ms nothing measurable.
-  No piggybacked heartbeats: a reliable writer whose history is full (a
+  Piggybacked heartbeats stay on (turning them off was reverted, docs/benchmarks.md): a reliable writer whose history is full (a
   KEEP_LAST 100 lockstep writer is, from its 100th sample on) sends one to
   every reader with every sample, and every reader answers with an ACKNACK:
   a message more each way per delivery. The periodic 100 ms heartbeat still
@@ -40,9 +40,6 @@
       </rtps>
     </participant>
     <data_writer profile_name="mtd_lockstep_writer" is_default_profile="true">
-      <qos>
-        <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
-      </qos>
       <times>
         <initialHeartbeatDelay><sec>0</sec><nanosec>10000000</nanosec></initialHeartbeatDelay>
         <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
