@@ -2,7 +2,7 @@
 
 One line of output per event, flushed at once, so a test can read arrivals as they happen:
 `sent N`, `matched`, `recv N T` (T the receive time on CLOCK_MONOTONIC, which all namespaces share),
-`acked True|False`, `done N`; `udp N` for the UDP counter.
+`acked True|False`, `done N`; `udp N` for the UDP counter (distinct numbered datagrams before the sender's END).
 """
 
 import argparse
@@ -70,29 +70,47 @@ def listen(args):
     return 0 if args.count and len(set(got)) >= args.count else 1
 
 
+END = b'end'
+SO_RCVBUFFORCE = 33  # Linux <asm-generic/socket.h>; the socket module does not name it
+
+
 def udp_send(args):
+    """Numbered datagrams, then END many times over, so a lossy link still tells the receiver it is over."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     for i in range(args.count):
         sock.sendto(str(i).encode(), (args.address, args.port))
         time.sleep(args.interval)
+    for _ in range(args.ends):
+        sock.sendto(END, (args.address, args.port))
+        time.sleep(0.002)
     return 0
 
 
 def udp_recv(args):
-    """Count datagrams until none came for --idle seconds (after the first) or --timeout passed."""
+    """Count distinct numbered datagrams until END (or --timeout).
+
+    Ending on END, not on a quiet spell, keeps a sender stalled by a busy machine from being counted
+    as loss; the 4 MiB receive buffer (forced: we are root in the namespace) keeps a receiver stalled
+    the same way from overflowing its socket.
+    """
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, 4 << 20)
+    except PermissionError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     sock.bind(('0.0.0.0', args.port))
     print('bound', flush=True)
     seen = set()
     deadline = time.monotonic() + args.timeout
     sock.settimeout(0.2)
-    last = None
-    while time.monotonic() < deadline and (last is None or time.monotonic() - last < args.idle):
+    while time.monotonic() < deadline:
         try:
-            seen.add(sock.recv(64))
-            last = time.monotonic()
+            datagram = sock.recv(64)
         except socket.timeout:
-            pass
+            continue
+        if datagram == END:
+            break
+        seen.add(datagram)
     print(f'udp {len(seen)}', flush=True)
     return 0
 
@@ -117,11 +135,11 @@ def main(argv=None):
     p.add_argument('--port', type=int, default=17411)
     p.add_argument('--count', type=int, default=2000)
     p.add_argument('--interval', type=float, default=0.0005)
+    p.add_argument('--ends', type=int, default=100, help='END datagrams sent after the numbered ones')
     p.set_defaults(func=udp_send)
     p = sub.add_parser('udp-recv')
     p.add_argument('--port', type=int, default=17411)
-    p.add_argument('--idle', type=float, default=0.5)
-    p.add_argument('--timeout', type=float, default=15.0)
+    p.add_argument('--timeout', type=float, default=30.0)
     p.set_defaults(func=udp_recv)
     args = parser.parse_args(argv)
     return args.func(args)

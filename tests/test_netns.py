@@ -72,7 +72,7 @@ def _udp_loss(sender, receiver, count=2000):
     recv = _start(receiver, 'udp-recv', None)
     assert recv.wait(lambda ls: 'bound' in ls, 10)
     sender.run([PY, PROBE, 'udp-send', receiver.address, '--count', count])
-    got = int(_finish(recv, 20)[-1].split()[1])
+    got = int(_finish(recv, 40)[-1].split()[1])
     return 1 - got / count
 
 
