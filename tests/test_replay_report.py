@@ -263,27 +263,30 @@ def test_kill_9_of_the_recording_evaluator_loses_at_most_the_open_chunk(tmp_path
     """The evaluator is killed once the world has published step `kill_at`; the bag keeps all but its open chunk."""
     kill_at = WARMUP + 70
     path = tmp_path / 'killed.mcap'
-    seen = {'max': -1}
+    seen = {'stamps': []}
     with contextlib.ExitStack() as stack:
-        def on_clock(msg, procs):
+        def on_clock(msg, info, procs):
             step = (msg.clock.sec * 1_000_000_000 + msg.clock.nanosec) // topics.STEP_NS
-            seen['max'] = max(seen['max'], step)
+            seen['stamps'].append((step, info['source_timestamp']))
             if step >= kill_at and 'killed' not in seen:
-                seen['killed'] = step
+                seen['killed'] = time.time_ns()
                 os.killpg(procs.children['evaluator'].pid, signal.SIGKILL)
 
         def watch_the_clock(domain_id, procs):
             seen['domain'] = domain_id
             node = stack.enter_context(listener(domain_id))
-            node.create_subscription(Clock, topics.CLOCK_TOPIC, lambda msg: on_clock(msg, procs), DEEP)
+            node.create_subscription(Clock, topics.CLOCK_TOPIC, lambda msg, info: on_clock(msg, info, procs), DEEP)
 
         with pytest.raises(LaunchError, match='evaluator'):
             launch_run(scenario, str(resolve_path('standard').resolve()), CASE, ALGORITHM, SEED, 0,
                        2000, WARMUP, path, on_start=watch_the_clock, timeout=180)
     clean_shared_memory(isolated_env(seen['domain']))
     assert 'killed' in seen, 'the world never reached the step at which to kill'
-    world_last = seen['max']
-    assert kill_at <= world_last <= seen['killed'] + 5, 'the world went on after the evaluator died'
+    # By the world's own send times, not by when this process heard them: a listener that lags
+    # the world would otherwise count steps published before the kill as steps after it.
+    world_last = max(step for step, _ in seen['stamps'])
+    before_kill = max(step for step, sent in seen['stamps'] if sent <= seen['killed'])
+    assert kill_at <= before_kill <= world_last <= before_kill + 5, 'the world went on after the evaluator died'
 
     reader = bag.read_bag(path)
     assert Counter(m.topic for m in reader)[topics.TARGETS] > 0 and reader.truncated
