@@ -126,16 +126,26 @@ def test_a_worker_killed_mid_sweep_loses_no_run_and_changes_no_digit(cluster, re
     assert f'{RUNS} runs (0 already in {out}), 2 workers at {address}' in stderr
     keys = run_keys(out)
     assert len(keys) == RUNS and len(set(keys)) == RUNS
-    # The killed worker was running a run: the scheduler gave it to the other worker. A run already stored is
-    # not among those it recomputed, though the killed worker had computed it.
+    # The killed worker was running a run (or the targets of some): the scheduler gave it to the other worker.
+    # A run already stored is not among those it recomputed, though the killed worker had computed it.
     (removed,) = [msg for _, msg in client.get_events('all')
                   if isinstance(msg, dict) and msg.get('action') == 'remove-worker']
-    assert any(str(key).startswith('mtd-run-') for key in removed['processing-tasks']), removed
+    assert any(str(key).startswith(('mtd-run-', 'mtd-track-')) for key in removed['processing-tasks']), removed
     assert not set(removed['lost-computed-tasks']) & {task_key(json.loads(line)) for line in stored}, removed
     assert sorted(lines(out)) == sorted(lines(reference))
     for name in ('table2.csv', 'table2.md', 'ranking.md'):
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
     assert stdout.replace(str(out), 'OUT') == (reference / 'stdout.txt').read_text()
+
+
+def test_each_run_of_the_sweep_on_its_shared_target_track_is_the_run_alone(reference):
+    """The sweep's runs of one seed and run index share one TargetTrack; each equals the run computed by itself."""
+    rows = [json.loads(line) for line in lines(reference)]
+    assert len(rows) == RUNS
+    for row in rows:
+        task = (*experiments._key(row), 1, 100, 50)
+        alone = experiments.run_task(task, experiments.load_scenario(row['config']).text)
+        assert json.dumps(alone) == json.dumps(row), row
 
 
 def test_the_default_local_cluster_writes_the_same_bytes(reference, tmp_path):

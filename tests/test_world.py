@@ -119,3 +119,33 @@ def test_unknown_follow_skirts_an_obstacle_where_stay_waits_behind_it():
     free = _one_target_under_a_bar('follow')
     assert len(stuck) == 1 and stuck[0, 2] > 400            # still above the bar after 300 steps
     assert len(free) == 0 or free[0, 2] < 400               # went round it (or already left the area)
+
+
+CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles', 'sources4')
+
+
+@pytest.mark.parametrize('config', CONFIGS)
+@pytest.mark.parametrize('case', ['known', 'unknown'])
+def test_a_run_on_its_target_track_is_the_run_that_steps_its_own_targets(config, case):
+    """One track serves every algorithm of a seed and run: the sensors never move a target."""
+    from mtd_core import engine
+    scenario = load_scenario(config)
+    track = engine.target_track(scenario, case, 7, 2, steps=60, warmup=150)
+    assert track.steps == 60 and track.first == 150 and len(track.rows) > 0
+    for algorithm in (['krishna', 'parker', 'sj'] if config == 'standard' else ['parker']):
+        own = engine.run_once(scenario, case, algorithm, 7, 2, 60, 150, keep_trails=True)
+        replayed = engine.run_once(scenario, case, algorithm, 7, 2, 60, 150, keep_trails=True, track=track)
+        assert np.array_equal(own.counts, replayed.counts), algorithm
+        assert np.array_equal(own.trails, replayed.trails) and np.array_equal(own.peer_bytes, replayed.peer_bytes)
+        assert np.array_equal(own.last.targets, replayed.last.targets)
+
+
+@pytest.mark.parametrize('change', [{'seed': 8}, {'run': 3}, {'case': 'unknown'}, {'steps': 59}, {'warmup': 149},
+                                    {'scenario': 'sources4'}])
+def test_a_track_of_another_run_is_refused(change):
+    from mtd_core import engine
+    track = engine.target_track(load_scenario('standard'), 'known', 7, 2, steps=60, warmup=150)
+    run = {'scenario': 'standard', 'case': 'known', 'seed': 7, 'run': 2, 'steps': 60, 'warmup': 150, **change}
+    with pytest.raises(ValueError, match='the track is of'):
+        engine.run_once(load_scenario(run['scenario']), run['case'], 'parker', run['seed'], run['run'], run['steps'],
+                        run['warmup'], track=track)

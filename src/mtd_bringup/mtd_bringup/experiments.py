@@ -32,7 +32,7 @@ import yaml
 
 from mtd_core import metrics
 from mtd_core.algorithms import PAPER_ALGORITHMS, REGISTRY, AlgorithmError
-from mtd_core.engine import run_once
+from mtd_core.engine import run_once, target_track
 from mtd_core.scenario import CASES, load_scenario, parse_scenario, with_overrides
 
 from . import comparison
@@ -113,12 +113,24 @@ def _scenario(config, point_json='{}', text=None):
     return with_overrides(base, json.loads(point_json))
 
 
-def run_task(task, text):
+def track_of(task):
+    """What a run's targets depend on: its task without the algorithm. Runs that share it share a TargetTrack."""
+    config, point_json, case, _, run, seed, steps, warmup = task
+    return config, point_json, case, run, seed, steps, warmup
+
+
+def track_task(group, text):
+    """The targets of the runs of `group` (track_of), a Dask task the runs of every algorithm of it take."""
+    config, point_json, case, run, seed, steps, warmup = group
+    return target_track(_scenario(config, point_json, text), case, seed, run, steps, warmup)
+
+
+def run_task(task, text, track=None):
     """One run of the grid, a Dask task; importable by name, so a worker needs only the project installed."""
     config, point_json, case, algorithm, run, seed, steps, warmup = task
     scenario = _scenario(config, point_json, text)
     try:
-        result = run_once(scenario, case, algorithm, seed, run, steps, warmup)
+        result = run_once(scenario, case, algorithm, seed, run, steps, warmup, track=track)
     except AlgorithmError as exc:
         return {'failed': str(exc)}       # a plugin's failure is the run's result, not a worker's traceback
     s = result.summary()
@@ -135,6 +147,13 @@ def task_key(task, text):
     config, _, case, algorithm, run = task[:5]
     digest = hashlib.sha256(json.dumps([task, text]).encode()).hexdigest()[:16]
     return f'mtd-run-{config}-{case}-{algorithm}-{run}-{digest}'
+
+
+def track_key(group, text):
+    """The Dask key of the TargetTrack the runs of `group` (track_of) share."""
+    config, _, case, run = group[:4]
+    digest = hashlib.sha256(json.dumps([group, text]).encode()).hexdigest()[:16]
+    return f'mtd-track-{config}-{case}-{run}-{digest}'
 
 
 def local_cores():
@@ -183,8 +202,19 @@ def run_grid(client, tasks, texts, log, done, bar):
     """
     from distributed import as_completed
     by_key = {task_key(task, texts[task[0]]): task for task in tasks}
-    completed = as_completed([client.submit(run_task, task, texts[task[0]], key=key, retries=0)
-                              for key, task in by_key.items()], client.loop, with_results=True, raise_errors=False)
+    # The runs that differ only in their algorithm see the same targets: one task computes them for all.
+    # Each track is submitted just before its runs, so they outrank the next track and it is not held long.
+    groups = {}
+    for key, task in by_key.items():
+        groups.setdefault(track_of(task), []).append((key, task))
+    futures = []
+    for group, members in groups.items():
+        text = texts[group[0]]
+        track = None
+        if len(members) > 1:
+            track = client.submit(track_task, group, text, key=track_key(group, text), retries=0)
+        futures += [client.submit(run_task, task, text, track, key=key, retries=0) for key, task in members]
+    completed = as_completed(futures, client.loop, with_results=True, raise_errors=False)
     failed = []
     for future, result in completed:
         if future.status == 'error' or 'failed' in result:

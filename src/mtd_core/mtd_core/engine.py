@@ -14,7 +14,7 @@ from .algorithms import WorldInfo, algorithm_params, make_algorithm
 from .algorithms.base import Observation
 from .packets import PeerMessage, wire_size
 from .scenario import check_algorithm
-from .world import World
+from .world import ReplayWorld, World, targets_fingerprint
 
 
 def world_rng(seed, run):
@@ -54,6 +54,51 @@ def warm_up(world, steps):
         world.advance(hold)
 
 
+@dataclasses.dataclass(frozen=True)
+class TargetTrack:
+    """The targets of every measured step of one run (scenario, case, seed, run, warm-up, steps).
+
+    No sensor moves a target, so every algorithm's run of the same seed and
+    run index sees these same targets: a grid computes them once for all its
+    algorithms (`mtd experiments`). One (sum of N, 5) table and each step's
+    first row, which pickles as two arrays however many steps it holds.
+    """
+
+    scenario: str              # world.targets_fingerprint of the scenario it was computed for
+    case: str
+    seed: int
+    run: int
+    first: int                 # the step index of the first table (the warm-up)
+    rows: np.ndarray           # (sum over steps of N, 5) the target tables, one after the other
+    starts: np.ndarray         # (steps + 1,) table i is rows[starts[i]:starts[i + 1]]
+
+    @property
+    def steps(self):
+        return len(self.starts) - 1
+
+    def targets(self, i):
+        if not 0 <= i < self.steps:
+            raise IndexError(f'step {self.first + i} is not in this track (steps {self.first} .. '
+                             f'{self.first + self.steps - 1})')
+        return self.rows[self.starts[i]:self.starts[i + 1]].copy()
+
+
+def target_track(scenario, case, seed, run=0, steps=None, warmup=None):
+    """The TargetTrack of a run: its warm-up and the targets of its `steps` measured steps."""
+    steps = scenario.steps if steps is None else steps
+    warmup = scenario.warmup if warmup is None else warmup
+    world = World(scenario, case, world_rng(seed, run))
+    warm_up(world, warmup)
+    tables = []
+    for _ in range(steps):
+        tables.append(world.targets.copy())
+        world.advance_targets()
+    starts = np.cumsum([0] + [len(t) for t in tables])
+    rows = np.concatenate(tables) if tables else np.zeros((0, 5))
+    return TargetTrack(scenario=targets_fingerprint(scenario), case=case, seed=int(seed), run=int(run), first=warmup,
+                       rows=rows, starts=starts)
+
+
 def transmit(messages):
     """What the peers receive: each message as the wire carries it (float64 numbers, int32 ids).
 
@@ -69,13 +114,24 @@ def transmit(messages):
 
 
 def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
-             keep_trails=False, on_step=None):
-    """One run; `on_step(snapshot, commands, messages)` sees every measured step."""
+             keep_trails=False, on_step=None, track=None):
+    """One run; `on_step(snapshot, commands, messages)` sees every measured step.
+
+    `track`: this run's targets from `target_track` (of the same scenario),
+    which gives the same run without stepping the targets again.
+    """
     check_algorithm(scenario, algorithm)
     steps = scenario.steps if steps is None else steps
     warmup = scenario.warmup if warmup is None else warmup
-    world = World(scenario, case, world_rng(seed, run))
-    warm_up(world, warmup)
+    if track is None:
+        world = World(scenario, case, world_rng(seed, run))
+        warm_up(world, warmup)
+    else:
+        mine = (targets_fingerprint(scenario), case, int(seed), int(run), warmup, steps)
+        theirs = (track.scenario, track.case, track.seed, track.run, track.first, track.steps)
+        if mine != theirs:
+            raise ValueError(f'the track is of (scenario, case, seed, run, warm-up, steps) {theirs}, not {mine}')
+        world = ReplayWorld(scenario, track)
     agents = make_agents(scenario, algorithm, seed, run)
     n = scenario.n_sensors
     counts = np.zeros((steps, n + 1), dtype=np.int64)
@@ -102,7 +158,8 @@ def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
         if keep_trails:
             trails[m] = snap.sensors
         inbox = transmit(outbox)
-        world.advance(commands)
+        if m + 1 < steps:                 # what comes after the last measured step is never looked at
+            world.advance(commands)
     return RunResult(counts=counts, peer_bytes=peer_bytes, trails=trails, last=snap)
 
 

@@ -8,6 +8,8 @@ node both drive exactly this class, which is why their runs agree.
 """
 
 import dataclasses
+import hashlib
+import json
 
 import numpy as np
 
@@ -34,6 +36,14 @@ class Snapshot:
         """counts[k] = number of targets seen by exactly k sensors, k = 0 .. S."""
         per_target = self.seen.sum(axis=0)
         return np.bincount(per_target, minlength=self.seen.shape[0] + 1)
+
+
+def targets_fingerprint(scenario):
+    """A digest of what moves a scenario's targets (everything of it but the sensors and the algorithms)."""
+    fields = [scenario.area, geometry.as_segments(scenario.obstacles).tolist(), list(scenario.sources),
+              scenario.emission_rate, scenario.target_speed, scenario.source_speed,
+              scenario.unknown_target_obstacle, scenario.emission_frame]
+    return hashlib.sha256(json.dumps(fields).encode()).hexdigest()[:16]
 
 
 class World:
@@ -66,6 +76,14 @@ class World:
         """Apply one displacement command (dx, dy) per sensor, then move everything else."""
         commands = np.asarray(commands, dtype=float).reshape(self.sensors.shape)
         self._move_sensors(commands)
+        self.advance_targets()
+
+    def advance_targets(self):
+        """Move the targets and sources and emit new targets: one step, sensors aside.
+
+        Nothing here reads the sensors, so the targets of a run are the same
+        whatever the algorithm (engine.target_track relies on it).
+        """
         self._move_targets()
         self._move_sources()
         self._emit()
@@ -195,3 +213,22 @@ class World:
         self.targets = np.vstack([self.targets, rows])
         self.target_wall = np.concatenate([self.target_wall, idx])
         self.target_follow = np.concatenate([self.target_follow, np.zeros(len(idx))])
+
+
+class ReplayWorld(World):
+    """A World whose targets come from a recorded track (engine.target_track) instead of being stepped.
+
+    The sensors move as in World; the track holds the targets of every step
+    from `track.first`, exactly as World computed them, so a run on it equals
+    the run that steps its own targets.
+    """
+
+    def __init__(self, scenario, track):
+        super().__init__(scenario, track.case, rng=None)
+        self.track = track
+        self.step_index = track.first
+        self.targets = track.targets(0)
+
+    def advance_targets(self):
+        self.step_index += 1
+        self.targets = self.track.targets(self.step_index - self.track.first)
