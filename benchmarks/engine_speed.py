@@ -1,5 +1,5 @@
 """In-process speed: steps/s and runs/s per algorithm, Krishna's planning time against T,
-and the projected time of the full experiment grid on this machine.
+and the projected time of the full experiment grid on this machine (its runs on shared TargetTracks).
 
     .venv/bin/python benchmarks/engine_speed.py [--runs 2] [--steps 1000]
 """
@@ -30,6 +30,17 @@ def time_runs(scenario, case, algorithm, runs, steps, warmup):
         engine.run_once(scenario, case, algorithm, seed=1, run=r, steps=steps, warmup=warmup)
     elapsed = time.perf_counter() - start
     return elapsed / runs, (steps + warmup) * runs / elapsed
+
+
+def time_grid_group(scenario, case, algorithms, steps, warmup):
+    """Seconds of what the grid does for one seed and run index: the shared TargetTrack and a run of each algorithm."""
+    for algorithm in algorithms:
+        engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=5, warmup=0)
+    start = time.perf_counter()
+    track = engine.target_track(scenario, case, 1, 0, steps, warmup)
+    for algorithm in algorithms:
+        engine.run_once(scenario, case, algorithm, 1, 0, steps, warmup, track=track)
+    return time.perf_counter() - start
 
 
 def krishna_planning_time(scenario, horizons, steps=150):
@@ -93,11 +104,12 @@ def main():
     per_config = {}
     for config in CONFIGS:
         sc = load_scenario(config)
-        per_config[config] = sum(time_runs(sc, case, a, 1, args.steps, args.warmup)[0]
-                                 for a in paper for case in ('known', 'unknown'))
+        per_config[config] = sum(time_grid_group(sc, case, paper, args.steps, args.warmup)
+                                 for case in ('known', 'unknown'))
     grid = 50 * sum(per_config.values()) / cores
     print(f'\nprojected full grid (7 configs x 2 cases x {len(paper)} algorithms x 50 runs) on {cores} cores: '
-          f'{grid / 60:.1f} min (one run of each measured after a warming run; target < 15 min)')
+          f'{grid / 60:.1f} min (per config and case one TargetTrack and a run of each algorithm on it, as the '
+          f'grid does, after a warming run; issue #11: at most 8 min)')
     print('time the real thing with: time .venv/bin/mtd experiments --out out/grid-timing')
 
 
