@@ -149,3 +149,30 @@ def test_a_track_of_another_run_is_refused(change):
     with pytest.raises(ValueError, match='the track is of'):
         engine.run_once(load_scenario(run['scenario']), run['case'], 'parker', run['seed'], run['run'], run['steps'],
                         run['warmup'], track=track)
+
+
+@pytest.mark.parametrize('config', ['fov75', 'fov30', 'sensors7'])
+def test_scenarios_that_differ_only_in_their_sensors_share_one_track(config):
+    """The grid gives one track to every config whose targets move alike (the same targets_fingerprint)."""
+    from mtd_core import engine
+    from mtd_core.world import targets_fingerprint
+    scenario = load_scenario(config)
+    assert targets_fingerprint(scenario) == targets_fingerprint(load_scenario('standard'))
+    assert targets_fingerprint(scenario) != targets_fingerprint(load_scenario('obstacles8'))
+    track = engine.target_track(load_scenario('standard'), 'unknown', 7, 2, steps=60, warmup=150)
+    own = engine.run_once(scenario, 'unknown', 'sj', 7, 2, 60, 150, keep_trails=True)
+    replayed = engine.run_once(scenario, 'unknown', 'sj', 7, 2, 60, 150, keep_trails=True, track=track)
+    assert np.array_equal(own.counts, replayed.counts) and np.array_equal(own.trails, replayed.trails)
+
+
+@pytest.mark.parametrize('field, value, moves_targets', [
+    ('area', 700.0, True), ('obstacles', np.array([[10.0, 10.0, 50.0, 50.0]]), True), ('sources', ('top',), True),
+    ('emission_rate', 0.2, True), ('target_speed', 3.0, True), ('source_speed', 9.0, True),
+    ('unknown_target_obstacle', 'stay', True), ('emission_frame', 'screen', True),
+    ('fov', geometry.as_fov(30.0), False), ('sensors', ((1.0, 1.0),), False), ('sensor_speed', 9.0, False),
+    ('algorithms', {'parker': {}}, False)])
+def test_the_targets_fingerprint_changes_with_what_moves_targets_alone(field, value, moves_targets):
+    from mtd_core.world import targets_fingerprint
+    standard = load_scenario('standard')
+    changed = dataclasses.replace(standard, **{field: value})
+    assert (targets_fingerprint(changed) != targets_fingerprint(standard)) == moves_targets

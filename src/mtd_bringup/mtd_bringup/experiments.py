@@ -34,6 +34,7 @@ from mtd_core import metrics
 from mtd_core.algorithms import PAPER_ALGORITHMS, REGISTRY, AlgorithmError
 from mtd_core.engine import run_once, target_track
 from mtd_core.scenario import CASES, load_scenario, parse_scenario, with_overrides
+from mtd_core.world import targets_fingerprint
 
 from . import comparison
 from .cli import one_line
@@ -113,15 +114,22 @@ def _scenario(config, point_json='{}', text=None):
     return with_overrides(base, json.loads(point_json))
 
 
-def track_of(task):
-    """What a run's targets depend on: its task without the algorithm. Runs that share it share a TargetTrack."""
+def track_of(task, text):
+    """What a run's targets depend on: the scenario's targets_fingerprint, case, run index, seed, steps and warm-up.
+
+    Runs that share it see the same targets whatever their algorithm, FOV or
+    sensors (all the paper's configs but obstacles8, no_obstacles and sources4,
+    and every point of a sweep over sensor or algorithm parameters): they share one TargetTrack.
+    """
     config, point_json, case, _, run, seed, steps, warmup = task
-    return config, point_json, case, run, seed, steps, warmup
+    scenario = _scenario(config, point_json, text)
+    return (targets_fingerprint(scenario), case, run, seed, scenario.steps if steps is None else steps,
+            scenario.warmup if warmup is None else warmup)
 
 
-def track_task(group, text):
-    """The targets of the runs of `group` (track_of), a Dask task the runs of every algorithm of it take."""
-    config, point_json, case, run, seed, steps, warmup = group
+def track_task(task, text):
+    """The TargetTrack of `task`'s run, a Dask task whose result every run of the same track_of takes."""
+    config, point_json, case, _, run, seed, steps, warmup = task
     return target_track(_scenario(config, point_json, text), case, seed, run, steps, warmup)
 
 
@@ -149,11 +157,10 @@ def task_key(task, text):
     return f'mtd-run-{config}-{case}-{algorithm}-{run}-{digest}'
 
 
-def track_key(group, text):
-    """The Dask key of the TargetTrack the runs of `group` (track_of) share."""
-    config, _, case, run = group[:4]
-    digest = hashlib.sha256(json.dumps([group, text]).encode()).hexdigest()[:16]
-    return f'mtd-track-{config}-{case}-{run}-{digest}'
+def track_key(group):
+    """The Dask key of the TargetTrack of `group` (track_of)."""
+    _, case, run = group[:3]
+    return f'mtd-track-{case}-{run}-{hashlib.sha256(json.dumps(group).encode()).hexdigest()[:16]}'
 
 
 def local_cores():
@@ -202,18 +209,18 @@ def run_grid(client, tasks, texts, log, done, bar):
     """
     from distributed import as_completed
     by_key = {task_key(task, texts[task[0]]): task for task in tasks}
-    # The runs that differ only in their algorithm see the same targets: one task computes them for all.
+    # The runs that see the same targets (track_of) take them from one task that computes them for all.
     # Each track is submitted just before its runs, so they outrank the next track and it is not held long.
     groups = {}
     for key, task in by_key.items():
-        groups.setdefault(track_of(task), []).append((key, task))
+        groups.setdefault(track_of(task, texts[task[0]]), []).append((key, task))
     futures = []
     for group, members in groups.items():
-        text = texts[group[0]]
         track = None
         if len(members) > 1:
-            track = client.submit(track_task, group, text, key=track_key(group, text), retries=0)
-        futures += [client.submit(run_task, task, text, track, key=key, retries=0) for key, task in members]
+            first = members[0][1]
+            track = client.submit(track_task, first, texts[first[0]], key=track_key(group), retries=0)
+        futures += [client.submit(run_task, task, texts[task[0]], track, key=key, retries=0) for key, task in members]
     completed = as_completed(futures, client.loop, with_results=True, raise_errors=False)
     failed = []
     for future, result in completed:
