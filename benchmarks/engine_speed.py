@@ -14,6 +14,7 @@ from mtd_core import engine
 from mtd_core.algorithms import REGISTRY
 from mtd_core.algorithms.base import Observation
 from mtd_core.scenario import load_scenario
+from mtd_core.world import targets_fingerprint
 
 CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles', 'sources4')
 
@@ -32,14 +33,17 @@ def time_runs(scenario, case, algorithm, runs, steps, warmup):
     return elapsed / runs, (steps + warmup) * runs / elapsed
 
 
-def time_grid_group(scenario, case, algorithms, steps, warmup):
-    """Seconds of what the grid does for one seed and run index: the shared TargetTrack and a run of each algorithm."""
-    for algorithm in algorithms:
-        engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=5, warmup=0)
+def time_grid_group(scenarios, case, algorithms, steps, warmup):
+    """Seconds of what the grid does for one seed and run index of scenarios that move targets alike
+    (world.targets_fingerprint): one shared TargetTrack and a run of each algorithm on each scenario."""
+    for scenario in scenarios:
+        for algorithm in algorithms:
+            engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=5, warmup=0)
     start = time.perf_counter()
-    track = engine.target_track(scenario, case, 1, 0, steps, warmup)
-    for algorithm in algorithms:
-        engine.run_once(scenario, case, algorithm, 1, 0, steps, warmup, track=track)
+    track = engine.target_track(scenarios[0], case, 1, 0, steps, warmup)
+    for scenario in scenarios:
+        for algorithm in algorithms:
+            engine.run_once(scenario, case, algorithm, 1, 0, steps, warmup, track=track)
     return time.perf_counter() - start
 
 
@@ -101,15 +105,16 @@ def main():
 
     paper = [a for a in ('krishna', 'parker', 'sj') if a in REGISTRY]
     cores = os.cpu_count() or 1
-    per_config = {}
+    groups = {}
     for config in CONFIGS:
-        sc = load_scenario(config)
-        per_config[config] = sum(time_grid_group(sc, case, paper, args.steps, args.warmup)
-                                 for case in ('known', 'unknown'))
-    grid = 50 * sum(per_config.values()) / cores
+        scenario = load_scenario(config)
+        groups.setdefault(targets_fingerprint(scenario), []).append(scenario)
+    seconds = sum(time_grid_group(scenarios, case, paper, args.steps, args.warmup)
+                  for scenarios in groups.values() for case in ('known', 'unknown'))
+    grid = 50 * seconds / cores
     print(f'\nprojected full grid (7 configs x 2 cases x {len(paper)} algorithms x 50 runs) on {cores} cores: '
-          f'{grid / 60:.1f} min (per config and case one TargetTrack and a run of each algorithm on it, as the '
-          f'grid does, after a warming run; issue #11: at most 8 min)')
+          f'{grid / 60:.1f} min (per case and group of configs that move targets alike one TargetTrack and a run '
+          f'of each algorithm on each config, as the grid does, after a warming run; issue #11: at most 8 min)')
     print('time the real thing with: time .venv/bin/mtd experiments --out out/grid-timing')
 
 
