@@ -148,6 +148,15 @@ def test_each_run_of_the_sweep_on_its_shared_target_track_is_the_run_alone(refer
         assert json.dumps(alone) == json.dumps(row), row
 
 
+def test_a_track_over_track_memory_is_not_made(monkeypatch):
+    """Its runs get None for a track, and run_task then steps their own targets (as without a group)."""
+    task = ('standard', '{}', 'unknown', 'parker', 0, 1, 100, 50)
+    text = experiments.load_scenario('standard').text
+    assert experiments.track_task(task, text) is not None
+    monkeypatch.setattr(experiments, 'TRACK_MEMORY', 1000)
+    assert experiments.track_task(task, text) is None
+
+
 def test_the_default_local_cluster_writes_the_same_bytes(reference, tmp_path):
     out = tmp_path / 'default'
     proc = mtd(out)

@@ -163,6 +163,36 @@ def test_scenarios_that_differ_only_in_their_sensors_share_one_track(config):
     own = engine.run_once(scenario, 'unknown', 'sj', 7, 2, 60, 150, keep_trails=True)
     replayed = engine.run_once(scenario, 'unknown', 'sj', 7, 2, 60, 150, keep_trails=True, track=track)
     assert np.array_equal(own.counts, replayed.counts) and np.array_equal(own.trails, replayed.trails)
+    assert np.array_equal(own.peer_bytes, replayed.peer_bytes)
+
+
+@pytest.mark.parametrize('case', ['known', 'unknown'])
+@pytest.mark.parametrize('change', [{'unknown_target_obstacle': 'stay'}, {'emission_frame': 'screen'},
+                                    {'source_speed': 0.0}, {'emission_rate': 0.3}])
+@pytest.mark.parametrize('algorithm', ['random', 'parker'])
+def test_a_run_on_its_track_equals_the_run_alone_for_every_target_rule(case, change, algorithm):
+    """The rules the bundled configs leave at their defaults replay as exactly (random draws from its own rng)."""
+    from mtd_core import engine
+    scenario = dataclasses.replace(load_scenario('obstacles8'), **change)
+    track = engine.target_track(scenario, case, 3, 1, steps=150, warmup=300)
+    own = engine.run_once(scenario, case, algorithm, 3, 1, 150, 300, keep_trails=True)
+    replayed = engine.run_once(scenario, case, algorithm, 3, 1, 150, 300, keep_trails=True, track=track)
+    assert own.counts[:, 1:].sum() > 0                          # sensors saw targets: the test has something to compare
+    assert np.array_equal(own.counts, replayed.counts) and np.array_equal(own.trails, replayed.trails)
+    assert np.array_equal(own.peer_bytes, replayed.peer_bytes)
+    assert np.array_equal(own.last.targets, replayed.last.targets)
+
+
+def test_a_track_over_its_memory_is_not_made_and_its_runs_step_their_own_targets():
+    from mtd_core import engine
+    scenario = load_scenario('standard')
+    small = engine.target_track(scenario, 'unknown', 1, 0, steps=40, warmup=200)
+    assert small is not None and 0 < small.rows.nbytes
+    assert engine.target_track(scenario, 'unknown', 1, 0, steps=40, warmup=200,
+                               max_bytes=small.rows.nbytes - 1) is None
+    assert engine.target_track(scenario, 'unknown', 1, 0, steps=40, warmup=200, max_bytes=small.rows.nbytes) is not None
+    empty = engine.target_track(scenario, 'unknown', 1, 0, steps=0, warmup=200)
+    assert engine.run_once(scenario, 'unknown', 'parker', 1, 0, 0, 200, track=empty).counts.shape == (0, 6)
 
 
 @pytest.mark.parametrize('field, value, moves_targets', [
@@ -172,7 +202,27 @@ def test_scenarios_that_differ_only_in_their_sensors_share_one_track(config):
     ('fov', geometry.as_fov(30.0), False), ('sensors', ((1.0, 1.0),), False), ('sensor_speed', 9.0, False),
     ('algorithms', {'parker': {}}, False)])
 def test_the_targets_fingerprint_changes_with_what_moves_targets_alone(field, value, moves_targets):
+    from mtd_core import engine
     from mtd_core.world import targets_fingerprint
     standard = load_scenario('standard')
     changed = dataclasses.replace(standard, **{field: value})
     assert (targets_fingerprint(changed) != targets_fingerprint(standard)) == moves_targets
+    if not moves_targets:                 # and the targets do not move otherwise: the track is the same
+        for case in ('known', 'unknown'):
+            a, b = (engine.target_track(sc, case, 5, 0, steps=30, warmup=150) for sc in (standard, changed))
+            assert np.array_equal(a.rows, b.rows) and np.array_equal(a.starts, b.starts)
+
+
+#: Every Scenario field, by whether it may move targets (in targets_fingerprint) or not. A field added to
+#: Scenario must be put in one of them, which makes its author decide whether the tracks must tell it apart.
+MOVES_TARGETS = {'area', 'obstacles', 'sources', 'emission_rate', 'target_speed', 'source_speed',
+                 'unknown_target_obstacle', 'emission_frame'}
+LEAVES_TARGETS = {'name', 'text', 'fov', 'sensors', 'sensor_speed', 'algorithms',
+                  'steps', 'warmup'}           # steps and warm-up are the track's own (TargetTrack.first, .steps)
+
+
+def test_every_scenario_field_is_either_in_the_targets_fingerprint_or_leaves_the_targets_alone():
+    from mtd_core.scenario import Scenario
+    fields = {f.name for f in dataclasses.fields(Scenario)}
+    assert fields == MOVES_TARGETS | LEAVES_TARGETS and not MOVES_TARGETS & LEAVES_TARGETS, \
+        f'classify {sorted(fields - MOVES_TARGETS - LEAVES_TARGETS)} here and in world.targets_fingerprint'

@@ -32,6 +32,7 @@ import yaml
 
 from mtd_core import metrics
 from mtd_core.algorithms import PAPER_ALGORITHMS, REGISTRY, AlgorithmError
+from mtd_core.checks import TRACK_MEMORY
 from mtd_core.engine import run_once, target_track
 from mtd_core.scenario import CASES, load_scenario, parse_scenario, with_overrides
 from mtd_core.world import targets_fingerprint
@@ -128,9 +129,12 @@ def track_of(task, text):
 
 
 def track_task(task, text):
-    """The TargetTrack of `task`'s run, a Dask task whose result every run of the same track_of takes."""
+    """The TargetTrack of `task`'s run, a Dask task whose result every run of the same track_of takes.
+
+    None (each run then steps its own targets) when it would hold more than TRACK_MEMORY.
+    """
     config, point_json, case, _, run, seed, steps, warmup = task
-    return target_track(_scenario(config, point_json, text), case, seed, run, steps, warmup)
+    return target_track(_scenario(config, point_json, text), case, seed, run, steps, warmup, max_bytes=TRACK_MEMORY)
 
 
 def run_task(task, text, track=None):

@@ -28,6 +28,11 @@ MAX_WARMUP = 1_000_000
 #: What a run may keep per measured step, in all: the evaluator's and the launcher's per-step counts.
 RUN_MEMORY = 1 << 30
 
+#: What a shared TargetTrack (engine.target_track) may hold: every measured step's targets, about 1 kB a step
+#: in the paper's runs (1 MB a run; twice that while it is built); a run too long or too crowded for it steps
+#: its own targets instead.
+TRACK_MEMORY = 1 << 27
+
 
 def short(value):
     """repr(value) cut to SHOWN characters with an ellipsis, for one-line messages."""

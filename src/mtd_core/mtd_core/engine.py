@@ -2,7 +2,8 @@
 
 Each step: the world reports its state, every agent decides from its own
 observation plus the peer messages of the step before, the world advances.
-The distributed system runs the same sequence over DDS.
+The distributed system runs the same sequence over DDS (the engine leaves
+out the advance after the last measured step: nothing looks at its state).
 """
 
 import dataclasses
@@ -83,15 +84,22 @@ class TargetTrack:
         return self.rows[self.starts[i]:self.starts[i + 1]].copy()
 
 
-def target_track(scenario, case, seed, run=0, steps=None, warmup=None):
-    """The TargetTrack of a run: its warm-up and the targets of its `steps` measured steps."""
+def target_track(scenario, case, seed, run=0, steps=None, warmup=None, max_bytes=None):
+    """The TargetTrack of a run: its warm-up and the targets of its `steps` measured steps.
+
+    None once the tables would take more than `max_bytes`: then each run
+    steps its own targets, which keeps only the current step's.
+    """
     steps = scenario.steps if steps is None else steps
     warmup = scenario.warmup if warmup is None else warmup
     world = World(scenario, case, world_rng(seed, run))
     warm_up(world, warmup)
-    tables = []
+    tables, held = [], 0
     for _ in range(steps):
         tables.append(world.targets.copy())
+        held += tables[-1].nbytes
+        if max_bytes is not None and held > max_bytes:
+            return None
         world.advance_targets()
     starts = np.cumsum([0] + [len(t) for t in tables])
     rows = np.concatenate(tables) if tables else np.zeros((0, 5))

@@ -227,7 +227,7 @@ class ReplayWorld(World):
         super().__init__(scenario, track.case, rng=None)
         self.track = track
         self.step_index = track.first
-        self.targets = track.targets(0)
+        self.targets = track.targets(0) if track.steps else np.zeros((0, 5))
 
     def advance_targets(self):
         self.step_index += 1
