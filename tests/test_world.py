@@ -124,6 +124,13 @@ def test_unknown_follow_skirts_an_obstacle_where_stay_waits_behind_it():
 CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles', 'sources4')
 
 
+def assert_same_run(own, replayed):
+    """A run on a track is the run alone: the counts, the sensors' trails, the peer bytes and the last targets."""
+    assert np.array_equal(own.counts, replayed.counts)
+    assert np.array_equal(own.trails, replayed.trails) and np.array_equal(own.peer_bytes, replayed.peer_bytes)
+    assert np.array_equal(own.last.targets, replayed.last.targets)
+
+
 @pytest.mark.parametrize('config', CONFIGS)
 @pytest.mark.parametrize('case', ['known', 'unknown'])
 def test_a_run_on_its_target_track_is_the_run_that_steps_its_own_targets(config, case):
@@ -135,9 +142,7 @@ def test_a_run_on_its_target_track_is_the_run_that_steps_its_own_targets(config,
     for algorithm in (['krishna', 'parker', 'sj'] if config == 'standard' else ['parker']):
         own = engine.run_once(scenario, case, algorithm, 7, 2, 60, 150, keep_trails=True)
         replayed = engine.run_once(scenario, case, algorithm, 7, 2, 60, 150, keep_trails=True, track=track)
-        assert np.array_equal(own.counts, replayed.counts), algorithm
-        assert np.array_equal(own.trails, replayed.trails) and np.array_equal(own.peer_bytes, replayed.peer_bytes)
-        assert np.array_equal(own.last.targets, replayed.last.targets)
+        assert_same_run(own, replayed)
 
 
 @pytest.mark.parametrize('change', [{'seed': 8}, {'run': 3}, {'case': 'unknown'}, {'steps': 59}, {'warmup': 149},
@@ -162,8 +167,7 @@ def test_scenarios_that_differ_only_in_their_sensors_share_one_track(config):
     track = engine.target_track(load_scenario('standard'), 'unknown', 7, 2, steps=60, warmup=150)
     own = engine.run_once(scenario, 'unknown', 'sj', 7, 2, 60, 150, keep_trails=True)
     replayed = engine.run_once(scenario, 'unknown', 'sj', 7, 2, 60, 150, keep_trails=True, track=track)
-    assert np.array_equal(own.counts, replayed.counts) and np.array_equal(own.trails, replayed.trails)
-    assert np.array_equal(own.peer_bytes, replayed.peer_bytes)
+    assert_same_run(own, replayed)
 
 
 @pytest.mark.parametrize('case', ['known', 'unknown'])
@@ -178,12 +182,10 @@ def test_a_run_on_its_track_equals_the_run_alone_for_every_target_rule(case, cha
     own = engine.run_once(scenario, case, algorithm, 3, 1, 150, 300, keep_trails=True)
     replayed = engine.run_once(scenario, case, algorithm, 3, 1, 150, 300, keep_trails=True, track=track)
     assert own.counts[:, 1:].sum() > 0                          # sensors saw targets: the test has something to compare
-    assert np.array_equal(own.counts, replayed.counts) and np.array_equal(own.trails, replayed.trails)
-    assert np.array_equal(own.peer_bytes, replayed.peer_bytes)
-    assert np.array_equal(own.last.targets, replayed.last.targets)
+    assert_same_run(own, replayed)
 
 
-def test_a_track_over_its_memory_is_not_made_and_its_runs_step_their_own_targets():
+def test_a_track_over_max_bytes_is_not_made_and_a_track_of_no_steps_replays():
     from mtd_core import engine
     scenario = load_scenario('standard')
     small = engine.target_track(scenario, 'unknown', 1, 0, steps=40, warmup=200)
