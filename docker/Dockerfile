@@ -16,10 +16,12 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 ENV DEBIAN_FRONTEND=noninteractive \
     PYTHONUNBUFFERED=1
 
-# The Python dependencies apt has (the rosdep keys python3-numpy,
-# python3-shapely, python3-yaml of mtd_core), and pip for the two it has not.
+# The Python dependencies apt has (the rosdep keys python3-numba,
+# python3-numpy, python3-shapely, python3-yaml of mtd_core), and pip for the
+# two it has not.
 RUN apt-get update \
  && apt-get install -y --no-install-recommends \
+      python3-numba \
       python3-numpy \
       python3-shapely \
       python3-yaml \

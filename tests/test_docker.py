@@ -313,7 +313,7 @@ def test_dockerfile_builds_the_workspace_on_ros_jazzy():
     runs = ' '.join(args for word, args in steps if word == 'RUN')
     assert 'colcon build' in runs and '--symlink-install' not in runs
     assert 'rosdep install --from-paths src --ignore-src' in runs
-    for pkg in ('python3-numpy', 'python3-shapely', 'python3-yaml', 'python3-pip'):
+    for pkg in ('python3-numba', 'python3-numpy', 'python3-shapely', 'python3-yaml', 'python3-pip'):
         assert re.search(rf'apt-get install[^&]*\b{pkg}\b', runs), f'{pkg} is not apt-installed'
     workdir = [args for word, args in steps if word == 'WORKDIR']
     assert workdir and workdir[-1] == '/ws'
