@@ -95,9 +95,10 @@ import shapely.affinity
 from shapely.geometry import box
 
 from .. import geometry, transit
+from ..jit import njit
 from ..packets import PeerMessage
 from .base import Algorithm
-from .krishna_planner import Planner
+from .krishna_planner import Planner, target_counts
 
 #: The 9 moves of the space-time tree in lattice steps; ties go to the first.
 MOVES = np.array([(0, 0), (1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1)])
@@ -444,30 +445,46 @@ def optimal_path(values, nbr, start, first_move=None):
 
 
 def _dp(values, nbr_t, start, first_move):
-    """optimal_path on nbr_t = nbr.T.
+    """optimal_path on nbr_t = nbr.T (first_move None: the best move)."""
+    return _dp_kernel(values, nbr_t, start, -1 if first_move is None else first_move)
 
-    Backward: J_{T-1} = values[T-1] and J_t(k) = values[t, k] + max_m J_{t+1}(nbr[k, m]),
+
+@njit
+def _dp_kernel(values, nbr_t, start, first_move):
+    """Backward: J_{T-1} = values[T-1] and J_t(k) = values[t, k] + max_m J_{t+1}(nbr[k, m]),
     the best value collected from step t + 1 on when at k after step t + 1
     (illegal moves lead to the sentinel node n of value -inf). Forward: from
     the start take the best move; only the path's nodes need one, so it is
     picked there rather than kept for every node. Among moves within _TIE of
-    the best the first in MOVES wins (stay first).
+    the best the first in MOVES wins (stay first). first_move >= 0 forces
+    the first move.
     """
     horizon, n = values.shape
+    moves = nbr_t.shape[0]
     J = np.empty((horizon, n + 1))
     J[:, n] = -np.inf
     J[horizon - 1, :n] = values[horizon - 1]
     for t in range(horizon - 2, -1, -1):
-        best = np.maximum.reduce(J[t + 1].take(nbr_t), axis=0)     # over the 9 moves from each node
-        np.add(values[t], best, out=J[t, :n])
-    node, path = start, []
+        for k in range(n):
+            best = J[t + 1, nbr_t[0, k]]
+            for m in range(1, moves):
+                best = max(best, J[t + 1, nbr_t[m, k]])
+            J[t, k] = values[t, k] + best
+    path = np.empty(horizon, dtype=np.intp)
+    node = start
     for t in range(horizon):
-        options = J[t].take(nbr_t[:, node]).tolist()
-        floor = max(options) - _TIE
-        move = first_move if t == 0 and first_move is not None else next(m for m, v in enumerate(options) if v >= floor)
-        node = int(nbr_t[move, node])
-        path.append(node)
-    return np.array(path, dtype=np.intp), float(J[0, path[0]])
+        if t == 0 and first_move >= 0:
+            move = first_move
+        else:
+            best = J[t, nbr_t[0, node]]
+            for m in range(1, moves):
+                best = max(best, J[t, nbr_t[m, node]])
+            move = 0
+            while J[t, nbr_t[move, node]] < best - _TIE:
+                move += 1
+        node = nbr_t[move, node]
+        path[t] = node
+    return path, J[0, path[0]]
 
 
 @functools.lru_cache(maxsize=16)
@@ -638,10 +655,11 @@ class Krishna(Algorithm):
     def _target_values(self, targets, win, covered):
         """(T, n): how many of the seen targets each node sees at each step, on their predicted paths.
 
-        The FOV square separates: a node sees a point when its column and its
-        row are both within the FOV's half side, so the count is a small matrix product;
-        nodes near obstacles then drop the points their line of sight misses
-        (where a path can be: the other entries cannot change the DP's path).
+        A node sees a point when its column and its row are both within the
+        FOV's half side; nodes near obstacles then drop the points their line
+        of sight misses (where a path can be: the other entries cannot change
+        the DP's path). The loops over targets and nodes are a compiled kernel
+        (krishna_planner.target_counts).
         """
         info, T, w = self.info, self.horizon, self.planner.w
         segments = self.planner.segments
@@ -655,20 +673,8 @@ class Krishna(Algorithm):
             ok = ((cells >= 0) & (cells < np.array(covered.shape[1:]))).all(axis=2)
             share = covered[np.arange(T)[:, None], np.where(ok, cells[..., 0], 0), np.where(ok, cells[..., 1], 0)]
             weight *= 1.0 - self.penalty * np.where(ok, share, 0.0)
-        half = self.planner.half
-        xs, ys = win.xy[::w, 0], win.xy[:w, 1]
-        in_x = (np.abs(path[:, :, 0:1] - xs) <= half) * weight[:, :, None]          # (T, N, w)
-        in_y = (np.abs(path[:, :, 1:2] - ys) <= half).astype(float)
-        counts = (in_x.transpose(0, 2, 1) @ in_y).reshape(T, -1)
-        if len(win.segments) and len(win.hidden):
-            hidden = win.hidden
-            a, b = hidden // w, hidden % w
-            seen = (in_x[:, :, a] > 0) & (in_y[:, :, b] > 0) & win.reach[:, None, :]  # (T, N, H)
-            t, k, h = np.nonzero(seen)
-            if len(t):
-                blocked = geometry.segments_cross(win.xy[hidden[h]], path[t, k], win.segments).any(axis=1)
-                np.subtract.at(counts, (t[blocked], hidden[h[blocked]]), weight[t[blocked], k[blocked]])
-        return counts * win.inside
+        return target_counts(path, weight, win.xy[::w, 0], win.xy[:w, 1], self.planner.half, win.hidden, win.reach,
+                             win.xy, win.segments, win.inside)
 
     # -- decide and tell -----------------------------------------------------
 

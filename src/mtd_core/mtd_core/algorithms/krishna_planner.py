@@ -17,6 +17,7 @@ import functools
 import numpy as np
 
 from .. import geometry
+from ..jit import njit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -248,3 +249,67 @@ class Planner:
         blocks = np.ndarray((T, cx + 1, cy + 1, B, B), buffer=padded, strides=(s0, s1, s2, s1, s2))
         out[win.reach_t, win.reach_node] = (blocks[win.reach_t, x_lo, y_lo] * weight).sum(axis=(1, 2))
         return out
+
+
+# --------------------------------------------------------------------------
+# Compiled kernels (mtd_core.jit): the loops of a decide() over a window's nodes
+# --------------------------------------------------------------------------
+
+@njit
+def crosses_any(px, py, qx, qy, segments):
+    """Does segment pq meet any of segments (M, 4): geometry.segments_cross's test, one segment at a time."""
+    ux, uy = qx - px, qy - py
+    for m in range(segments.shape[0]):
+        ax, ay, bx, by = segments[m, 0], segments[m, 1], segments[m, 2], segments[m, 3]
+        if (min(px, qx) <= max(ax, bx) and min(ax, bx) <= max(px, qx)
+                and min(py, qy) <= max(ay, by) and min(ay, by) <= max(py, qy)):
+            ex, ey = bx - ax, by - ay
+            d1 = ex * (py - ay) - ey * (px - ax)
+            d2 = ex * (qy - ay) - ey * (qx - ax)
+            d3 = ux * (ay - py) - uy * (ax - px)
+            d4 = ux * (by - py) - uy * (bx - px)
+            if d1 * d2 <= 0 and d3 * d4 <= 0:
+                return True
+    return False
+
+
+@njit
+def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, inside):
+    """(T, n): the summed weight of the predicted targets path (T, N, 2) each window node sees.
+
+    Node a * w + b sees a point when |x - xs[a]| and |y - ys[b]| are both
+    within `half` (the FOV square); the hidden nodes then drop the points
+    whose line of sight from them meets one of `segments`, where `reach`
+    (T, H) says a path can be. Nodes outside the area (`inside` False) count 0.
+    """
+    T, N = weight.shape
+    w = len(xs)
+    counts = np.zeros((T, w * w))
+    for t in range(T):
+        for k in range(N):
+            wt = weight[t, k]
+            if wt == 0.0:
+                continue
+            x, y = path[t, k, 0], path[t, k, 1]
+            for a in range(w):
+                if abs(x - xs[a]) <= half:
+                    for b in range(w):
+                        if abs(y - ys[b]) <= half:
+                            counts[t, a * w + b] += wt
+    if segments.shape[0]:
+        for t in range(T):
+            for k in range(N):
+                wt = weight[t, k]
+                if wt == 0.0:
+                    continue
+                x, y = path[t, k, 0], path[t, k, 1]
+                for h in range(len(hidden)):
+                    node = hidden[h]
+                    if (reach[t, h] and abs(x - xs[node // w]) <= half and abs(y - ys[node % w]) <= half
+                            and crosses_any(node_xy[node, 0], node_xy[node, 1], x, y, segments)):
+                        counts[t, node] -= wt
+    for k in range(w * w):
+        if not inside[k]:
+            for t in range(T):
+                counts[t, k] = counts[t, k] * 0.0
+    return counts
