@@ -98,7 +98,7 @@ from .. import geometry, transit
 from ..jit import njit
 from ..packets import PeerMessage
 from .base import Algorithm
-from .krishna_planner import Planner, target_counts
+from .krishna_planner import Planner, cover_weights, straight_paths, target_counts
 
 #: The 9 moves of the space-time tree in lattice steps; ties go to the first.
 MOVES = np.array([(0, 0), (1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1)])
@@ -505,22 +505,28 @@ def predict_targets(targets, horizon, area, segments, may_bounce=None):
     `may_bounce` (N,) bool, if given, says which targets are near enough to
     an obstacle to need the test.
     """
-    pos = np.asarray(targets[:, 1:3], dtype=float)
-    vel = np.asarray(targets[:, 3:5], dtype=float)
-    steps = np.arange(1, horizon + 1)[:, None, None]
-    path = pos[None] + steps * vel[None]
-    check = np.arange(len(pos)) if may_bounce is None else np.nonzero(may_bounce)[0]
-    if len(segments) and len(check):
-        hit = geometry.segments_cross(pos[check], path[-1, check], segments).any(axis=1)
-        k = check[hit]
-        if len(k):
-            p, v = pos[k].copy(), vel[k].copy()
-            for t in range(horizon):
-                p = geometry.bounce_step(p, v, segments)
-                path[t, k] = p
-    inside = ((path >= 0) & (path <= area)).all(axis=2)
-    alive = np.logical_and.accumulate(inside, axis=0)
+    targets = np.asarray(targets, dtype=float).reshape(-1, 5)
+    check = np.ones(len(targets), dtype=bool) if may_bounce is None else np.asarray(may_bounce, dtype=bool)
+    path, alive = _predict(targets, horizon, float(area), segments, check)
     return path, alive
+
+
+def _predict(targets, horizon, area, segments, check):
+    """predict_targets on a float (N, 5) target table and a bool (N,) `check`.
+
+    The straight lines are a kernel (krishna_planner.straight_paths); the few
+    targets whose line meets an obstacle are stepped as the world steps them
+    (geometry.bounce_step), so both bounce alike.
+    """
+    path, bounces = straight_paths(targets, horizon, segments, check)
+    k = np.nonzero(bounces)[0]
+    if len(k):
+        p, v = targets[k, 1:3].copy(), targets[k, 3:5].copy()
+        for t in range(horizon):
+            p = geometry.bounce_step(p, v, segments)
+            path[t, k] = p
+    inside = ((path >= 0) & (path <= area)).all(axis=2)
+    return path, np.logical_and.accumulate(inside, axis=0)
 
 
 # --------------------------------------------------------------------------
@@ -665,14 +671,13 @@ class Krishna(Algorithm):
         segments = self.planner.segments
         cells = self.planner.model.cell_of(targets[:, 1:3])
         may_bounce = self.planner.near_obstacle[cells[:, 0], cells[:, 1]]
-        path, alive = predict_targets(targets, T, info.area, segments, may_bounce)   # (T, N, 2)
-        weight = alive.astype(float)
-        if covered is not None:
-            x0, _, y0, _ = win.cells
-            cells = self.planner.model.cell_of(path.reshape(-1, 2)).reshape(T, -1, 2) - np.array([x0, y0])
-            ok = ((cells >= 0) & (cells < np.array(covered.shape[1:]))).all(axis=2)
-            share = covered[np.arange(T)[:, None], np.where(ok, cells[..., 0], 0), np.where(ok, cells[..., 1], 0)]
-            weight *= 1.0 - self.penalty * np.where(ok, share, 0.0)
+        path, alive = _predict(targets, T, info.area, segments, may_bounce)   # (T, N, 2)
+        if covered is None:
+            weight = alive.astype(float)
+        else:
+            model = self.planner.model
+            weight = cover_weights(path, alive, covered, win.cells[0], win.cells[2], model.density_cell,
+                                   model.shape[0], model.shape[1], self.penalty)
         return target_counts(path, weight, win.xy[::w, 0], win.xy[:w, 1], self.planner.half, win.hidden, win.reach,
                              win.xy, win.segments, win.inside)
 

@@ -86,12 +86,6 @@ class Planner:
         self._rows, self._cols = {}, {}
         # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
         self.window = functools.lru_cache(maxsize=4096)(self._window)
-        # The occluded nodes' weights of the last windows planned with a peer's plan (up to 1 MB each).
-        self.sight_weights = functools.lru_cache(maxsize=32)(self._sight_weights)
-        # What each node covers and sees of its block, weight_x x weight_y x sight, filled in as
-        # nodes are met (untouched rows take no memory).
-        self._node_weight = np.zeros((lat.n[0] * lat.n[1], lat.block, lat.block))
-        self._weighted = np.zeros(lat.n[0] * lat.n[1], dtype=bool)
         # Sensors and their peers often hold still: what the peers' plans take from a window is kept.
         self._peer_loss = functools.lru_cache(maxsize=256)(self._peer_loss_of)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
@@ -160,18 +154,12 @@ class Planner:
     def covered_cells(self, win, nodes_i, nodes_j):
         """(T, cx, cy) over win.cells: share of each cell higher-priority sensors at nodes (Q, T) see.
 
-        The largest share over those sensors, step by step.
+        The largest share over those sensors, step by step (the kernel `cover_shares`).
         """
         lat = self.lattice
         x0, x1, y0, y1 = win.cells
-        rx = lat.origin_x[nodes_i][..., None] - x0 + self.ar             # (Q, T, B)
-        ry = lat.origin_y[nodes_j][..., None] - y0 + self.ar
-        share = self.node_weights(nodes_i, nodes_j)                      # (Q, T, B, B)
-        ok = (share > 0) & ((rx >= 0) & (rx < x1 - x0))[..., :, None] & ((ry >= 0) & (ry < y1 - y0))[..., None, :]
-        q, t, a, b = np.nonzero(ok)
-        covered = np.zeros((self.horizon, x1 - x0, y1 - y0))
-        np.maximum.at(covered, (t, rx[q, t, a], ry[q, t, b]), share[q, t, a, b])
-        return covered
+        return cover_shares(nodes_i, nodes_j, x0, x1 - x0, y0, y1 - y0, lat.origin_x, lat.origin_y,
+                            lat.weight_x, lat.weight_y, lat.sight)
 
     def peer_loss(self, win, nodes_i, nodes_j):
         """(covered, lost) of higher-priority sensors at nodes (Q, T) for window win (both read-only).
@@ -197,59 +185,23 @@ class Planner:
         lost.setflags(write=False)
         return covered, lost
 
-    def node_weights(self, i, j):
-        """(..., B, B) what the nodes (i, j) cover and see of their blocks (the lattice's weights x sight)."""
-        lat = self.lattice
-        flat = i * lat.n[1] + j
-        todo = flat[~self._weighted[flat]]
-        if len(todo):
-            ti, tj = np.divmod(todo, lat.n[1])
-            self._node_weight[todo] = lat.weight_x[ti][:, :, None] * lat.weight_y[tj][:, None, :] * lat.sight[ti, tj]
-            self._weighted[todo] = True
-        return self._node_weight[flat]
-
-    def _sight_weights(self, i0, j0):
-        """What the occluded nodes of window (i0, j0) cover and see of their blocks, for seen_value.
-
-        In the order of (win.reach_t, win.reach_h): the weights (K, B, B) and
-        each node's block origin in window cells, x (K,) and y (K,). A weight
-        is the node's own (its coverage weights already vanish on cells past
-        the area, so the window's bounds would cut nothing).
-        """
-        win, lat = self.window(i0, j0), self.lattice
-        x0, _, y0, _ = win.cells
-        node = win.hidden[win.reach_h]
-        gi, gj = win.gi[node // self.w], win.gj[node % self.w]
-        weight = self.node_weights(gi, gj)
-        x_lo, y_lo = lat.origin_x[gi] - x0, lat.origin_y[gj] - y0
-        for a in (weight, x_lo, y_lo):
-            a.setflags(write=False)
-        return weight, x_lo, y_lo
-
     def seen_value(self, win, cell_values):
         """(T, n): cell_values (T, cx, cy) over win.cells, weighted by what each node covers and sees.
 
         The coverage weights separate, so it is wx @ values @ wy.T; nodes near
-        obstacles instead sum over their blocks with their line-of-sight masks.
-        Those sums are only done where the path can be (win.reach: the
-        other entries cannot change the DP's path, so they keep the separable
-        value).
+        obstacles instead sum over their blocks with their line-of-sight masks
+        (the kernel `sight_sums`). Those sums are only done where the path can
+        be (win.reach: the other entries cannot change the DP's path, so they
+        keep the separable value).
         """
-        T, cx, cy = cell_values.shape
-        B = self.lattice.block
+        T = cell_values.shape[0]
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
         if not len(win.reach_t):
             return out
-        weight, x_lo, y_lo = self.sight_weights(*win.corner)
-        # Each node's block of the values, padded with zeros where it runs past them (where the
-        # weight is 0), is a B x B window of the padded values: a strided view of them.
-        padded = np.zeros((T, cx + B, cy + B))
-        padded[:, :cx, :cy] = cell_values
-        s0, s1, s2 = padded.strides
-        blocks = np.ndarray((T, cx + 1, cy + 1, B, B), buffer=padded, strides=(s0, s1, s2, s1, s2))
-        out[win.reach_t, win.reach_node] = (blocks[win.reach_t, x_lo, y_lo] * weight).sum(axis=(1, 2))
+        lat = self.lattice
+        sight_sums(out, cell_values, win.reach_t, win.reach_node, win.gi, win.gj, win.cells[0], win.cells[2],
+                   lat.origin_x, lat.origin_y, lat.weight_x, lat.weight_y, lat.sight)
         return out
-
 
 # --------------------------------------------------------------------------
 # Compiled kernels (mtd_core.jit): the loops of a decide() over a window's nodes
@@ -313,3 +265,149 @@ def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, 
             for t in range(T):
                 counts[t, k] = counts[t, k] * 0.0
     return counts
+
+
+@njit
+def straight_paths(targets, horizon, segments, check):
+    """(T, N, 2) targets (N, 5) moved t = 1..T steps along their velocity, and (N,) bool: the line of a
+    target in `check` meets an obstacle within T steps (that target bounces, krishna.predict_targets)."""
+    N = targets.shape[0]
+    path = np.empty((horizon, N, 2))
+    bounces = np.zeros(N, dtype=np.bool_)
+    for k in range(N):
+        x, y, vx, vy = targets[k, 1], targets[k, 2], targets[k, 3], targets[k, 4]
+        for t in range(horizon):
+            path[t, k, 0] = x + (t + 1) * vx
+            path[t, k, 1] = y + (t + 1) * vy
+        if check[k] and segments.shape[0]:
+            bounces[k] = crosses_any(x, y, path[horizon - 1, k, 0], path[horizon - 1, k, 1], segments)
+    return path, bounces
+
+
+@njit
+def cover_weights(path, alive, covered, x0, y0, density_cell, nx, ny, penalty):
+    """(T, N): 1 - penalty x the share higher-priority sensors see (covered (T, cx, cy) from cell (x0, y0)) of the
+    density cell each predicted target is in, 0 once it has left the area (alive False)."""
+    T, N = alive.shape
+    cx, cy = covered.shape[1], covered.shape[2]
+    weight = np.empty((T, N))
+    for t in range(T):
+        for k in range(N):
+            i = min(max(int(np.floor(path[t, k, 0] / density_cell)), 0), nx - 1) - x0
+            j = min(max(int(np.floor(path[t, k, 1] / density_cell)), 0), ny - 1) - y0
+            share = covered[t, i, j] if 0 <= i < cx and 0 <= j < cy else 0.0
+            weight[t, k] = (1.0 if alive[t, k] else 0.0) * (1.0 - penalty * share)
+    return weight
+
+
+@njit
+def node_weight(i, j, a, b, weight_x, weight_y, sight):
+    """What lattice node (i, j) covers and sees of cell (a, b) of its block: weight_x x weight_y x sight."""
+    return weight_x[i, a] * weight_y[j, b] * (1.0 if sight[i, j, a, b] else 0.0)
+
+
+@njit
+def cover_shares(nodes_i, nodes_j, x0, cx, y0, cy, origin_x, origin_y, weight_x, weight_y, sight):
+    """(T, cx, cy): the largest share of each cell x0 + a, y0 + b that the nodes (Q, T) see at each step."""
+    Q, T = nodes_i.shape
+    B = weight_x.shape[1]
+    covered = np.zeros((T, cx, cy))
+    for q in range(Q):
+        for t in range(T):
+            i, j = nodes_i[q, t], nodes_j[q, t]
+            for a in range(B):
+                x = origin_x[i] - x0 + a
+                if x < 0 or x >= cx:
+                    continue
+                for b in range(B):
+                    y = origin_y[j] - y0 + b
+                    if 0 <= y < cy:
+                        share = node_weight(i, j, a, b, weight_x, weight_y, sight)
+                        if share > 0 and share > covered[t, x, y]:
+                            covered[t, x, y] = share
+    return covered
+
+
+@njit
+def _block_sum(a, lo, n):
+    """numpy's pairwise summation of a[lo:lo + n] for n <= 128: eight running sums, then the rest."""
+    res = 0.0
+    if n < 8:
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3, r4, r5, r6, r7 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3], a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = lo + 8
+    end = lo + n - n % 8
+    while i < end:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@njit
+def pairwise_sum(a, lo, n):
+    """a[lo:lo + n] summed as numpy sums a contiguous array, so that both give the same number.
+
+    numpy halves a run longer than 128 (at a multiple of 8) and adds the two
+    halves' sums; that recursion is unrolled here onto a stack of frames
+    (numba cannot reload a cached caller of a recursive kernel).
+    """
+    frame_lo = np.empty(64, dtype=np.int64)
+    frame_n = np.empty(64, dtype=np.int64)
+    frame_stage = np.zeros(64, dtype=np.int64)
+    frame_left = np.empty(64)
+    frame_lo[0], frame_n[0], top, value = lo, n, 1, 0.0
+    while top:
+        f = top - 1
+        size = frame_n[f]
+        if size <= 128:
+            value = _block_sum(a, frame_lo[f], size)
+            top -= 1
+            continue
+        half = size // 2
+        half -= half % 8
+        if frame_stage[f] == 0:
+            frame_stage[f] = 1
+            frame_lo[top], frame_n[top], frame_stage[top] = frame_lo[f], half, 0
+            top += 1
+        elif frame_stage[f] == 1:
+            frame_left[f], frame_stage[f] = value, 2
+            frame_lo[top], frame_n[top], frame_stage[top] = frame_lo[f] + half, size - half, 0
+            top += 1
+        else:
+            value = frame_left[f] + value
+            top -= 1
+    return value
+
+
+@njit
+def sight_sums(out, cell_values, reach_t, reach_node, gi, gj, x0, y0, origin_x, origin_y, weight_x, weight_y,
+               sight):
+    """out[t, node] for each (reach_t, reach_node) of a window: its block of cell_values (T, cx, cy, zero past
+    its edge) times what the node covers and sees of it, summed (Planner.seen_value)."""
+    T, cx, cy = cell_values.shape
+    B = weight_x.shape[1]
+    w = len(gi)
+    terms = np.empty(B * B)
+    for e in range(len(reach_t)):
+        t, node = reach_t[e], reach_node[e]
+        i, j = gi[node // w], gj[node % w]
+        x_lo, y_lo = origin_x[i] - x0, origin_y[j] - y0
+        for a in range(B):
+            for b in range(B):
+                x, y = x_lo + a, y_lo + b
+                value = cell_values[t, x, y] if x < cx and y < cy else 0.0
+                terms[a * B + b] = value * node_weight(i, j, a, b, weight_x, weight_y, sight)
+        out[t, node] = pairwise_sum(terms, 0, B * B)
