@@ -98,13 +98,14 @@ from .. import geometry, transit
 from ..jit import njit
 from ..packets import PeerMessage
 from .base import Algorithm
-from .krishna_planner import Planner, cover_weights, straight_paths, target_counts
+from .krishna_planner import Planner, node_values, straight_paths
 
 #: The 9 moves of the space-time tree in lattice steps; ties go to the first.
 MOVES = np.array([(0, 0), (1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1)])
 STAY = 0
 _TIE = 1e-9          # values within this of the best count as tied
 _ON_NODE = 1e-6      # a sensor this close to a node is on it
+_NO_COVER, _NO_LOSS = np.zeros((0, 0, 0)), np.zeros((0, 0))     # no higher-priority plan nearby
 
 
 # --------------------------------------------------------------------------
@@ -496,39 +497,6 @@ def _planner(key, horizon, cell, partial_cells, density_cell, rays, polygon_tran
     return Planner(model, lattice, horizon, segments, target_speed, fov.square_half, move_table(horizon), _dp)
 
 
-def predict_targets(targets, horizon, area, segments, may_bounce=None):
-    """(T, N, 2) positions of seen targets at steps 1..T and (T, N) bool: still in the area.
-
-    Constant velocity (vx, vy) as world.py moves them in the known case: a
-    step that would cross an obstacle mirrors the velocity about it and the
-    target keeps its place; a target that leaves the area is gone.
-    `may_bounce` (N,) bool, if given, says which targets are near enough to
-    an obstacle to need the test.
-    """
-    targets = np.asarray(targets, dtype=float).reshape(-1, 5)
-    check = np.ones(len(targets), dtype=bool) if may_bounce is None else np.asarray(may_bounce, dtype=bool)
-    path, alive = _predict(targets, horizon, float(area), segments, check)
-    return path, alive
-
-
-def _predict(targets, horizon, area, segments, check):
-    """predict_targets on a float (N, 5) target table and a bool (N,) `check`.
-
-    The straight lines are a kernel (krishna_planner.straight_paths); the few
-    targets whose line meets an obstacle are stepped as the world steps them
-    (geometry.bounce_step), so both bounce alike.
-    """
-    path, bounces = straight_paths(targets, horizon, segments, check)
-    k = np.nonzero(bounces)[0]
-    if len(k):
-        p, v = targets[k, 1:3].copy(), targets[k, 3:5].copy()
-        for t in range(horizon):
-            p = geometry.bounce_step(p, v, segments)
-            path[t, k] = p
-    inside = ((path >= 0) & (path <= area)).all(axis=2)
-    return path, np.logical_and.accumulate(inside, axis=0)
-
-
 # --------------------------------------------------------------------------
 # The algorithm
 # --------------------------------------------------------------------------
@@ -640,46 +608,46 @@ class Krishna(Algorithm):
     def _values(self, obs, win, pos):
         """(T, n): expected targets seen from each window node after each of the next T steps.
 
-        None when they are the window's static values alone (no target in
-        sight, no higher-priority plan nearby): the planner keeps those paths.
+        The window's static values, less what the higher-priority sensors'
+        plans take of them, plus the seen targets each node sees on their
+        predicted paths (the kernel krishna_planner.node_values). None when
+        they are the static values alone (no target in sight, no
+        higher-priority plan nearby): the planner keeps those paths.
         """
-        planner, T = self.planner, self.horizon
+        planner = self.planner
         covered = None
         peers = self._peer_nodes(obs, pos) if self.penalty > 0 else None
         if peers is not None:
             covered, lost = planner.peer_loss(win, *peers)
         targets = np.asarray(obs.targets, dtype=float).reshape(-1, 5)
-        if covered is None and not len(targets):
-            return None
-        values = np.repeat(win.base[None, :], T, axis=0)
-        if covered is not None:
-            values -= self.penalty * lost
-        if len(targets):
-            values += self._target_values(targets, win, covered)
-        return values
-
-    def _target_values(self, targets, win, covered):
-        """(T, n): how many of the seen targets each node sees at each step, on their predicted paths.
-
-        A node sees a point when its column and its row are both within the
-        FOV's half side; nodes near obstacles then drop the points their line
-        of sight misses (where a path can be: the other entries cannot change
-        the DP's path). The loops over targets and nodes are a compiled kernel
-        (krishna_planner.target_counts).
-        """
-        info, T, w = self.info, self.horizon, self.planner.w
-        segments = self.planner.segments
-        cells = self.planner.model.cell_of(targets[:, 1:3])
-        may_bounce = self.planner.near_obstacle[cells[:, 0], cells[:, 1]]
-        path, alive = _predict(targets, T, info.area, segments, may_bounce)   # (T, N, 2)
         if covered is None:
-            weight = alive.astype(float)
-        else:
-            model = self.planner.model
-            weight = cover_weights(path, alive, covered, win.cells[0], win.cells[2], model.density_cell,
-                                   model.shape[0], model.shape[1], self.penalty)
-        return target_counts(path, weight, win.xy[::w, 0], win.xy[:w, 1], self.planner.half, win.hidden, win.reach,
-                             win.xy, win.segments, win.inside)
+            if not len(targets):
+                return None
+            covered, lost = _NO_COVER, _NO_LOSS
+        model = planner.model
+        return node_values(win.base, lost, self.penalty, self._predict(targets), self.info.area, covered,
+                           win.cells[0], win.cells[2], model.density_cell, model.shape[0], model.shape[1],
+                           win.xs, win.ys, planner.half, win.hidden, win.reach, win.xy, win.segments, win.inside)
+
+    def _predict(self, targets):
+        """(T, N, 2) positions of the seen targets at steps 1..T.
+
+        Constant velocity (vx, vy) as world.py moves them in the known case:
+        a step that would cross an obstacle mirrors the velocity about it and
+        the target keeps its place. The straight lines are a kernel
+        (krishna_planner.straight_paths); the few targets near an obstacle
+        whose line meets one are stepped as the world steps them
+        (geometry.bounce_step), so both bounce alike.
+        """
+        planner, T = self.planner, self.horizon
+        path, bounces = straight_paths(targets, T, planner.segments, planner.near_obstacle, planner.model.density_cell)
+        k = np.nonzero(bounces)[0]
+        if len(k):
+            p, v = targets[k, 1:3].copy(), targets[k, 3:5].copy()
+            for t in range(T):
+                p = geometry.bounce_step(p, v, planner.segments)
+                path[t, k] = p
+        return path
 
     # -- decide and tell -----------------------------------------------------
 

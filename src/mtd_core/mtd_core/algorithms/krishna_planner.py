@@ -33,6 +33,8 @@ class Window:
     gj: np.ndarray             # (w,)
     inside: np.ndarray         # (n,) the node exists (lies in the area)
     xy: np.ndarray             # (n, 2) node positions
+    xs: np.ndarray             # (w,) x of the window's rows
+    ys: np.ndarray             # (w,) y of its columns
     clear: np.ndarray          # (n,) no occlusion near the node
     hidden: np.ndarray         # (H,) the window nodes that are not clear
     reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
@@ -110,8 +112,9 @@ class Planner:
         hidden = np.nonzero(~clear)[0]
         reach = self.ring[hidden] <= self.steps
         reach_t, reach_h = np.nonzero(reach)
-        return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(),
-                      xy=self.local_xy + np.array([i0, j0]) * lat.cell, clear=clear, hidden=hidden,
+        xy = self.local_xy + np.array([i0, j0]) * lat.cell
+        return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(), xy=xy, xs=xy[::w, 0].copy(),
+                      ys=xy[:w, 1].copy(), clear=clear, hidden=hidden,
                       nbr_t=nbr_t, segments=self.segments[near_x & near_y],
                       reach=reach, reach_t=reach_t, reach_h=reach_h,
                       reach_node=hidden[reach_h], base=self.base[rows, cols].ravel(),
@@ -268,10 +271,11 @@ def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, 
 
 
 @njit
-def straight_paths(targets, horizon, segments, check):
-    """(T, N, 2) targets (N, 5) moved t = 1..T steps along their velocity, and (N,) bool: the line of a
-    target in `check` meets an obstacle within T steps (that target bounces, krishna.predict_targets)."""
+def straight_paths(targets, horizon, segments, near_obstacle, density_cell):
+    """(T, N, 2) targets (N, 5) moved t = 1..T steps along their velocity, and (N,) bool: the target is in a
+    density cell near an obstacle (near_obstacle) and its line meets one within T steps (it bounces)."""
     N = targets.shape[0]
+    nx, ny = near_obstacle.shape
     path = np.empty((horizon, N, 2))
     bounces = np.zeros(N, dtype=np.bool_)
     for k in range(N):
@@ -279,9 +283,41 @@ def straight_paths(targets, horizon, segments, check):
         for t in range(horizon):
             path[t, k, 0] = x + (t + 1) * vx
             path[t, k, 1] = y + (t + 1) * vy
-        if check[k] and segments.shape[0]:
+        i = min(max(int(np.floor(x / density_cell)), 0), nx - 1)
+        j = min(max(int(np.floor(y / density_cell)), 0), ny - 1)
+        if near_obstacle[i, j] and segments.shape[0]:
             bounces[k] = crosses_any(x, y, path[horizon - 1, k, 0], path[horizon - 1, k, 1], segments)
     return path, bounces
+
+
+@njit
+def node_values(base, lost, penalty, path, area, covered, x0, y0, density_cell, nx, ny, xs, ys, half, hidden, reach,
+                node_xy, segments, inside):
+    """(T, n): base - penalty x lost (lost (T, n), or (0, 0): no higher-priority plan nearby), plus the targets
+    on their predicted paths (T, N, 2) each node sees while they are in the area, each weighted by
+    cover_weights (covered (T, cx, cy) from cell (x0, y0), or (0, 0, 0)) and counted by target_counts."""
+    T, N = path.shape[0], path.shape[1]
+    n = base.shape[0]
+    values = np.empty((T, n))
+    for t in range(T):
+        for k in range(n):
+            values[t, k] = base[k]
+            if lost.shape[0]:
+                values[t, k] -= penalty * lost[t, k]
+    if N:
+        alive = np.empty((T, N), dtype=np.bool_)
+        for k in range(N):
+            on = True
+            for t in range(T):
+                x, y = path[t, k, 0], path[t, k, 1]
+                on = on and 0 <= x <= area and 0 <= y <= area
+                alive[t, k] = on
+        if covered.shape[0]:
+            weight = cover_weights(path, alive, covered, x0, y0, density_cell, nx, ny, penalty)
+        else:
+            weight = np.where(alive, 1.0, 0.0)
+        values += target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, inside)
+    return values
 
 
 @njit
