@@ -10,7 +10,7 @@ PKG_FILES := $(wildcard src/*/package.xml src/*/setup.py src/*/setup.cfg)
 
 .PHONY: setup run test lint bench experiments clean
 
-setup: $(STAMPS)/mtd $(STAMPS)/colcon $(STAMPS)/iproute2 $(STAMPS)/chromium
+setup: $(STAMPS)/mtd $(STAMPS)/kernels $(STAMPS)/colcon $(STAMPS)/iproute2 $(STAMPS)/chromium
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,12 @@ $(STAMPS)/deps: requirements.txt | $(BIN)/python
 
 $(STAMPS)/mtd: pyproject.toml $(STAMPS)/deps
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $@
+
+# numba's on-disk cache of the compiled kernels (mtd_core.jit), filled once for the sources as they are, so that
+# no run or test process compiles at its first step; numba itself recompiles a kernel whose source changed.
+$(STAMPS)/kernels: $(STAMPS)/mtd $(wildcard src/mtd_core/mtd_core/*.py src/mtd_core/mtd_core/algorithms/*.py)
+	$(BIN)/python -m mtd_core.compile
 	@touch $@
 
 $(STAMPS)/colcon: $(PKG_FILES) $(STAMPS)/deps

@@ -6,10 +6,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from mtd_core import engine, geometry
 from mtd_core.algorithms import REGISTRY, WorldInfo
 from mtd_core.algorithms import krishna as K
+from mtd_core.algorithms import krishna_planner as P
 from mtd_core.algorithms.base import Observation
 from mtd_core.packets import PeerMessage
 from mtd_core.scenario import load_scenario, parse_scenario
@@ -238,3 +242,21 @@ def test_beats_the_random_baseline_in_the_known_case():
     k1, r1 = krishna.k[1], random.k[1]
     print(f'known, 3 runs x 300 steps: k=1 fraction krishna {k1:.3f}, random {r1:.3f}')
     assert k1 > r1
+
+
+# -- the compiled kernels against the numpy they stand for ---------------------
+
+@given(hnp.arrays(np.float64, st.integers(0, 700), elements=st.floats(-1e6, 1e6, allow_nan=False)))
+def test_pairwise_sum_is_numpys_sum_to_the_bit(values):
+    assert P.pairwise_sum(values, 0, len(values)) == values.sum()
+
+
+COORD = st.sampled_from([0.0, 1.0, 2.0, 5.0, -3.0]) | st.floats(-50, 50, allow_nan=False)
+
+
+@given(st.lists(st.tuples(COORD, COORD, COORD, COORD), min_size=1, max_size=6), COORD, COORD, COORD, COORD)
+def test_crosses_any_is_segments_cross(segments, px, py, qx, qy):
+    """Touching, collinear and zero-length segments included: the one-segment kernel answers as the numpy test."""
+    seg = np.array(segments, dtype=float)
+    expected = geometry.segments_cross(np.array([px, py]), np.array([qx, qy]), seg).any()
+    assert P.crosses_any(px, py, qx, qy, seg) == expected

@@ -1,0 +1,26 @@
+"""Compile every kernel into numba's on-disk cache: `python -m mtd_core.compile`.
+
+`make setup` runs it once the sources are in place, so that no process of a
+run (a grid worker, a sensor agent) compiles at its first step: a short run
+of every bundled algorithm, in both cases, on a scenario with obstacles
+calls each kernel with the argument types real runs give it.
+"""
+
+import time
+
+from . import engine
+from .algorithms import REGISTRY
+from .scenario import CASES, load_scenario
+
+
+def main():
+    start = time.perf_counter()
+    scenario = load_scenario('obstacles8')
+    for algorithm in sorted(REGISTRY):
+        for case in CASES:
+            engine.run_once(scenario, case, algorithm, seed=1, run=0, steps=40, warmup=40)
+    print(f'mtd_core kernels compiled and cached in {time.perf_counter() - start:.1f} s')
+
+
+if __name__ == '__main__':
+    main()
