@@ -403,13 +403,17 @@ def _lattice(key, cell, partial_cells, *model_args):
             ok[sel[crossed]] = False
         moves[m] = ok
 
-    # The static value of every node: D weighted by what it covers and sees.
+    # The static value of every node: D weighted by what it covers and sees, 16 lattice columns at a time
+    # (the blocks of all of them at once are nx * ny * block^2 floats, 125 MB for the standard scenario).
     sight = sight.reshape(nx, ny, block, block)
     padded = np.zeros((nxc + block, nyc + block))
     padded[:nxc, :nyc] = model.expected
-    rows = padded[origin_x[:, None] + np.arange(block)]                         # (nx, block, nyc + block)
     cols = origin_y[:, None] + np.arange(block)                                 # (ny, block)
-    base = np.einsum('ia,jb,ijab,iajb->ij', weight_x, weight_y, sight, rows[:, :, cols])
+    base = np.empty((nx, ny))
+    for i0 in range(0, nx, 16):
+        i = slice(i0, i0 + 16)
+        rows = padded[origin_x[i, None] + np.arange(block)]                     # (16, block, nyc + block)
+        base[i] = np.einsum('ia,jb,ijab,iajb->ij', weight_x[i], weight_y, sight[i], rows[:, :, cols])
 
     lat = Lattice(cell=cell, n=(nx, ny), block=block, origin_x=origin_x, origin_y=origin_y,
                   weight_x=weight_x, weight_y=weight_y, sight=sight, clear=clear.reshape(nx, ny),
