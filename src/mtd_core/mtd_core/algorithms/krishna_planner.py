@@ -86,10 +86,9 @@ class Planner:
         # What a window needs of its rows alone (and of its columns alone) is kept per row (column):
         # the lattice columns, the density cells they cover and their weights (see _side).
         self._rows, self._cols = {}, {}
-        # Sensors come back to the same nodes: the windows around them are kept (about 20 kB each).
-        self.window = functools.lru_cache(maxsize=4096)(self._window)
-        # Sensors and their peers often hold still: what the peers' plans take from a window is kept.
-        self._peer_loss = functools.lru_cache(maxsize=256)(self._peer_loss_of)
+        # Sensors come back to the same nodes: the windows around them are kept (about 15 kB each; a
+        # 1600-step run of five sensors meets about 2400, a lone sensor's agent fewer than 1000).
+        self.window = functools.lru_cache(maxsize=2048)(self._window)
         # A sensor with nothing in sight and no peer nearby plans on the static values alone.
         self.static_path = functools.lru_cache(maxsize=16384)(self._static_path)
         # Density cells from which a target may meet an obstacle within T steps.
@@ -105,7 +104,7 @@ class Planner:
         lat, w = self.lattice, self.w
         n = w * w
         rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
-        nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n)
+        nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n).astype(np.int32)
         gi, near_x, x0, x1, wx = self._side(i0, 0)
         gj, near_y, y0, y1, wy = self._side(j0, 1)
         clear = self.clear[rows, cols].ravel()
@@ -165,28 +164,18 @@ class Planner:
                             lat.weight_x, lat.weight_y, lat.sight)
 
     def peer_loss(self, win, nodes_i, nodes_j):
-        """(covered, lost) of higher-priority sensors at nodes (Q, T) for window win (both read-only).
+        """(covered, lost) of higher-priority sensors at nodes (Q, T) for window win.
 
         covered is covered_cells (None when they see none of the window's
         cells) and lost the D they see of it, seen from each window node
         (seen_value of covered x D: the value the node loses at overlap
         penalty 1).
         """
-        return self._peer_loss(win.corner, np.ascontiguousarray(nodes_i, dtype=np.intp).tobytes(),
-                               np.ascontiguousarray(nodes_j, dtype=np.intp).tobytes())
-
-    def _peer_loss_of(self, corner, nodes_i, nodes_j):
-        win = self.window(*corner)
-        nodes_i = np.frombuffer(nodes_i, dtype=np.intp).reshape(-1, self.horizon)
-        nodes_j = np.frombuffer(nodes_j, dtype=np.intp).reshape(-1, self.horizon)
         covered = self.covered_cells(win, nodes_i, nodes_j)
         if not covered.any():
             return None, None
         x0, x1, y0, y1 = win.cells
-        lost = self.seen_value(win, covered * self.model.expected[x0:x1, y0:y1])
-        covered.setflags(write=False)
-        lost.setflags(write=False)
-        return covered, lost
+        return covered, self.seen_value(win, covered * self.model.expected[x0:x1, y0:y1])
 
     def seen_value(self, win, cell_values):
         """(T, n): cell_values (T, cx, cy) over win.cells, weighted by what each node covers and sees.
