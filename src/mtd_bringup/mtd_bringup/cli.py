@@ -11,7 +11,7 @@ from mtd_core.algorithms import AlgorithmError
 from mtd_core.checks import MAX_RUNS, MAX_SEED, MAX_SENSORS, MAX_STEPS, MAX_WARMUP, short
 from mtd_core.scenario import CASES, ScenarioError
 
-from .errors import UsageError
+from .errors import UsageError, one_line
 
 
 def _add_run_args(p, runs_default=1):
@@ -33,12 +33,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message):
         print(f'{self.prog}: error: {one_line(message)}', file=sys.stderr)
         sys.exit(2)
-
-
-def one_line(message, limit=300):
-    """`message` on one line of at most `limit` characters: argparse quotes what it was given, however long."""
-    text = ' '.join(str(message).split())
-    return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
 #: Worker processes: far above any machine's cores, low enough that a typo is not a fork bomb.

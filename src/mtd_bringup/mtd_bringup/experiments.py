@@ -38,9 +38,8 @@ from mtd_core.scenario import CASES, load_scenario, parse_scenario, with_overrid
 from mtd_core.world import targets_fingerprint
 
 from . import comparison
-from .cli import one_line
 from .coverage import ceiling_row
-from .errors import UsageError
+from .errors import UsageError, one_line
 from .progress import Progress
 from .report_format import NO_INTERVAL, k_columns, plus_minus, runs_text, write_csv
 
