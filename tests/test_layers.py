@@ -96,7 +96,7 @@ def rclpy_in_core(src):
 def test_no_import_circle_under_src():
     graph = import_graph(SRC)
     assert len(graph) > 50 and graph['mtd_bringup.experiments'] >= {'mtd_bringup.errors', 'mtd_core.engine'}
-    assert circle(SRC) is None, f'import circle: {" -> ".join(circle(SRC))}'
+    assert circle(SRC) is None, f'import circle, each imported by the next: {" <- ".join(circle(SRC))}'
 
 
 def test_every_import_goes_down_the_layers():
