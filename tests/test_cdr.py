@@ -217,3 +217,84 @@ def test_a_cloud_with_the_zeros_fast_dds_pads_a_delivery_with_still_takes_the_fa
         fast = cdr.decode_cloud(data + bytes(padding))
         assert fast is not None and fast[2].tobytes() == rows.tobytes()
     assert cdr.decode_cloud(data + bytes(4)) is None and cdr.decode_cloud(data + b'\0\1') is None
+
+
+def _random_messages(rng):
+    """Messages of every shape the padding walk meets: strings of every length mod 4, empty and full sequences."""
+    from geometry_msgs.msg import Point, Pose, PoseArray
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension, UInt32MultiArray
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    def text():
+        return 'abcdefg'[:rng.integers(0, 7)]
+
+    def numbers():
+        return rng.random(rng.integers(0, 3)).tolist()
+
+    joints = JointState(name=[text() for _ in range(rng.integers(0, 3))], position=numbers(), velocity=numbers(),
+                        effort=numbers())
+    joints.header.frame_id = text()
+    marker = Marker(ns=text(), text=text(), mesh_resource=text(), texture_resource=text(),
+                    points=[Point(x=float(x)) for x in numbers()], colors=[ColorRGBA(r=1.0)] * int(rng.integers(0, 3)))
+    marker.header.frame_id = text()
+    marker.texture.format, marker.texture.data = text(), bytes(int(rng.integers(0, 5)))
+    marker.mesh_file.filename, marker.mesh_file.data = text(), bytes(int(rng.integers(0, 5)))
+    floats = Float64MultiArray(data=numbers())
+    floats.layout.dim = [MultiArrayDimension(label=text(), size=1, stride=2) for _ in range(rng.integers(0, 3))]
+    counts = UInt32MultiArray(data=rng.integers(0, 9, rng.integers(0, 4)).tolist())
+    counts.layout.dim = [MultiArrayDimension(label=text())]
+    return [joints, marker, floats, counts, MarkerArray(markers=[marker, marker]),
+            PoseArray(poses=[Pose()] * int(rng.integers(0, 3)))]
+
+
+def test_zeroed_padding_keeps_every_value_and_the_length_of_rclpys_bytes():
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        for msg in _random_messages(rng):
+            data = serialize_message(msg)
+            zeroed = cdr.zero_padding(data, type(msg))
+            assert len(zeroed) == len(data) and deserialize_message(zeroed, type(msg)) == msg
+            assert cdr.serialize(msg) == zeroed
+            # Only gaps changed: each changed byte was padding, so setting it to anything else keeps the message.
+            changed = [i for i in range(len(data)) if data[i] != zeroed[i]]
+            junk = bytearray(zeroed)
+            for i in changed:
+                junk[i] = 0xA5
+            assert deserialize_message(bytes(junk), type(msg)) == msg
+            assert cdr.zero_padding(bytes(junk), type(msg)) == zeroed
+
+
+def test_every_recorded_type_serializes_to_the_same_bytes_in_every_process():
+    """rclpy's gaps differ from process to process; `cdr.serialize`'s are zero, so its bytes do not."""
+    import subprocess
+    import sys
+    script = '''
+import numpy as np
+from mtd_core.scenario import load_scenario
+from mtd_core.world import Snapshot
+from mtd_interfaces import cdr, convert
+from rclpy.serialization import serialize_message
+s = load_scenario('standard')
+sensors = np.array(s.sensors, dtype=float)
+targets = np.array([[3, 10.0, 20.0, 1.0, 0.5], [4, 200.0, 100.0, -1.0, 0.0]])
+snap = Snapshot(40, sensors, targets, np.ones((len(sensors), 2), dtype=bool))
+msgs = [convert.pose_array(40, sensors), convert.view_markers(40, snap, s.fov, s.obstacles, s.area),
+        convert.obstacles_marker(s.obstacles, 40), convert.histogram_msg(40, [1, 2, 0, 0, 0, 0]), convert.clock_msg(40),
+        convert.event_msg('end', steps=40, dead=[])]
+print(' '.join(cdr.serialize(m).hex() for m in msgs), '|', ' '.join(serialize_message(m).hex() for m in msgs))
+'''
+    outputs = [subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, check=True).stdout.split('|')
+               for _ in range(3)]
+    assert len({zeroed for zeroed, _ in outputs}) == 1
+    assert len({raw for _, raw in outputs}) > 1, 'rclpy zeroes its gaps now: cdr.serialize may be dropped'
+
+
+def test_bytes_of_another_type_or_length_are_refused_by_the_padding_walk():
+    from geometry_msgs.msg import PoseArray
+    from visualization_msgs.msg import Marker
+    data = serialize_message(convert.pose_array(3, np.array([[1.0, 2.0], [3.0, 4.0]])))
+    for bad, cls in [(data[:-8], PoseArray), (data + bytes(9), PoseArray), (data, Marker), (b'\x01' + data[1:], PoseArray),
+                     (data[:20] + b'\xff\xff\xff\x7f' + data[24:], PoseArray)]:
+        with pytest.raises(ValueError):
+            cdr.zero_padding(bad, cls)

@@ -23,9 +23,7 @@ import numpy as np
 import psutil
 import pytest
 import websockets
-from geometry_msgs.msg import PoseArray
 from rclpy.serialization import deserialize_message
-from visualization_msgs.msg import MarkerArray
 
 from mtd_bringup.processes import ProcessGroup, isolated_env, resolve_executable, ros_args
 from mtd_core.engine import run_once
@@ -298,15 +296,11 @@ def test_a_live_distributed_run_on_foxglove(tmp_path):
     # What the bridge served is what the evaluator recorded: the same bytes, seals opened. Fast DDS pads some
     # deliveries to 4 bytes and not others (auth._tag), so each reader may hold a copy with its own padding.
     # The bag's poses and markers are rebuilt by the evaluator from the world's step records, with the world's own
-    # converters, and rclpy's serializer leaves the alignment gaps of those messages unset: they compare as messages.
+    # converters, and both zero the alignment gaps rclpy leaves unset (cdr.serialize): the same bytes too.
     recorded = bag_payloads(bag)
-    for topic in (topics.HISTOGRAM, topics.PEERS, topics.OBSTACLES):
+    for topic in (topics.HISTOGRAM, topics.PEERS, topics.OBSTACLES, topics.SENSOR_POSES, topics.MARKERS):
         served = [padded(payload) for name, _, payload in client.received if name == topic]
-        assert set(served) <= {padded(payload) for _, payload in recorded[topic]}, topic
-    for topic, msg_type in ((topics.SENSOR_POSES, PoseArray), (topics.MARKERS, MarkerArray)):
-        served = [deserialize_message(payload, msg_type) for name, _, payload in client.received if name == topic]
-        in_bag = [deserialize_message(payload, msg_type) for _, payload in recorded[topic]]
-        assert served and all(msg in in_bag for msg in served), topic
+        assert served and set(served) <= {padded(payload) for _, payload in recorded[topic]}, topic
     bridge_log = (bag.parent / 'run.logs' / 'foxglove.log').read_text()
     assert 'serving Foxglove on ws://127.0.0.1:' in bridge_log and 'dropped' not in bridge_log
 

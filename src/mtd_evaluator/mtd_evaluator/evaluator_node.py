@@ -24,13 +24,13 @@ from functools import partial
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String, UInt32MultiArray
 
 from mtd_core.algorithms import REGISTRY
 from mtd_core.scenario import load_scenario
-from mtd_interfaces import auth, convert, topics
+from mtd_interfaces import auth, cdr, convert, topics
 from mtd_interfaces.node_main import run_node
 
 from .bandwidth import BandwidthMeter
@@ -147,7 +147,7 @@ class Evaluator(Node):
                 text = self.key.open_event(deserialize_message(data, String).data)
                 self.heard_world = time.monotonic()
                 self.on_event(String(data=text))
-                self.record(topic, serialize_message(String(data=text)))
+                self.record(topic, cdr.serialize(String(data=text)))
                 return
             claimed, inner = self.key.open(data, topic, sender=None if topic == topics.PEERS else auth.WORLD)
             if claimed == auth.WORLD and topic != topics.OBSTACLES:   # the map is latched: no sign of life
@@ -204,7 +204,7 @@ class Evaluator(Node):
             kind, sensor = self.sensor_of[topic]
             self.meter.add(kind, topic, sensor, size)
         for topic, msg in messages:
-            self.record(topic, msg if isinstance(msg, bytes) else serialize_message(msg), step)
+            self.record(topic, msg, step)
         for i in commands:
             self.last_heard[('cmd', i)] = step
         self.evaluate(step, snapshot.detection_counts())
@@ -216,7 +216,7 @@ class Evaluator(Node):
 
     def evaluate(self, step, counts):
         """Publish, record and keep the histogram of a step."""
-        data = serialize_message(convert.histogram_msg(step, counts))
+        data = cdr.serialize(convert.histogram_msg(step, counts))
         if self.histogram_pub is not None:
             self.histogram_pub.publish(self.key.seal(data, topics.HISTOGRAM, auth.EVALUATOR, at=auth.FIRST_LABEL_AT))
         self.record(topics.HISTOGRAM, data, step)

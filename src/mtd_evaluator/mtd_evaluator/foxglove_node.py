@@ -25,7 +25,7 @@ from functools import partial
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String, UInt32MultiArray
 
@@ -97,7 +97,7 @@ class FoxgloveBridge(Node):
         try:
             if topic == topics.EVENTS:
                 text = self.key.open_event(deserialize_message(data, String).data)
-                return serialize_message(String(data=text))
+                return cdr.serialize(String(data=text))
             sender, at = SEALED[topic]
             claimed, inner = self.key.open(data, topic, at=at, sender=sender)
             if topic == topics.PEERS and claimed not in self.sensors:

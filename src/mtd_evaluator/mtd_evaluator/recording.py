@@ -9,9 +9,7 @@ killed with SIGKILL loses the open chunk (0.5 s of sim time by default) and
 what was still on its way to it: about 1 s in all.
 """
 
-from rclpy.serialization import serialize_message
-
-from mtd_interfaces import convert, topics
+from mtd_interfaces import cdr, convert, topics
 from mtd_interfaces.bag import BagWriter
 
 
@@ -54,7 +52,7 @@ class RunRecorder:
 
     def write(self, topic, msg, log_time_ns=None):
         """A message object, or the serialized bytes the lockstep encoders return."""
-        data = msg if isinstance(msg, (bytes, bytearray, memoryview)) else serialize_message(msg)
+        data = msg if isinstance(msg, (bytes, bytearray, memoryview)) else cdr.serialize(msg)
         self.write_raw(topic, data, log_time_ns)
 
     def add_metadata(self, name, data):

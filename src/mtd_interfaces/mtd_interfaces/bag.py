@@ -33,8 +33,8 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import LIBRARY_IDENTIFIER as _MCAP_LIBRARY
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
-from rclpy.serialization import serialize_message
 
+from . import cdr
 from .topics import message_class, split_type
 
 DEFAULT_CHUNK_SIZE = 1 << 20
@@ -218,6 +218,7 @@ def _rosbag2_serialized_metadata(file_name):
 # --- writer ------------------------------------------------------------------
 
 def _check_metadata(name, data):
+    """`data` as the record holds it, its keys sorted: the same run gives the same bytes, however the map was built."""
     if not isinstance(name, str) or not name:
         raise ValueError(f'metadata name must be a non-empty str: {name!r}')
     if name == 'rosbag2':
@@ -225,7 +226,7 @@ def _check_metadata(name, data):
     if not isinstance(data, Mapping) or not all(
             isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
         raise ValueError(f'metadata {name!r} must map str to str')
-    return dict(data)
+    return dict(sorted(data.items()))
 
 
 class BagWriter:
@@ -298,12 +299,12 @@ class BagWriter:
         self._writer.add_metadata(name, _check_metadata(name, data))
 
     def write(self, topic, msg, log_time_ns):
-        """Serialise a message with rclpy and add it at `log_time_ns`."""
+        """Serialise a message with rclpy, its padding zeroed (`cdr.serialize`), and add it at `log_time_ns`."""
         self._check_open()
         channel_id, cls = self._channel(topic)
         if not isinstance(msg, cls):
             raise TypeError(f'{topic} carries {cls.__module__}.{cls.__name__}, got {type(msg)!r}')
-        self._add(channel_id, serialize_message(msg), log_time_ns)
+        self._add(channel_id, cdr.serialize(msg), log_time_ns)
 
     def write_serialized(self, topic, data, log_time_ns):
         """Add CDR bytes already in hand (e.g. from a raw subscription)."""

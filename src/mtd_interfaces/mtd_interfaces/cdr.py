@@ -10,6 +10,10 @@ process there, and a reader compares the data around it only.
 Anything that does not match the expected layout byte for byte goes the
 slow, general way (deserialize_message), so a valid foreign message is
 still understood and a malformed one is still refused.
+
+Every other message mtd writes goes through `serialize`: rclpy's bytes
+with the gaps zeroed, so the same message is the same bytes in a bag, on
+the wire and under a seal.
 """
 
 import struct
@@ -17,6 +21,7 @@ import struct
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
+from rosidl_parser import definition as idl
 from sensor_msgs.msg import PointCloud2, PointField
 
 from mtd_core.packets import FRAME_ID, ROW_DTYPE, ROW_FIELDS
@@ -176,3 +181,157 @@ def decode_twist(data):
     t = msg.twist
     return (msg.header.stamp.sec, msg.header.stamp.nanosec,
             (t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z))
+
+
+# --- zeroed padding for any message rclpy serializes ------------------------------------------------------------------
+
+#: Bytes of each rosidl basic type in CDR: its size and its alignment.
+_BASIC_SIZES = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1, 'int16': 2, 'uint16': 2,
+                'int32': 4, 'uint32': 4, 'float': 4, 'int64': 8, 'uint64': 8, 'double': 8}
+
+
+class _Fixed:
+    """A run of `size` bytes that starts `align`-aligned and holds no padding of its own (a number, a flat struct)."""
+
+    __slots__ = ('align', 'size')
+
+    def __init__(self, align, size):
+        self.align, self.size = align, size
+
+
+class _String:
+    __slots__ = ()
+
+
+class _Sequence:
+    __slots__ = ('element',)
+
+    def __init__(self, element):
+        self.element = element
+
+
+class _Struct:
+    __slots__ = ('fields',)
+
+    def __init__(self, fields):
+        self.fields = fields
+
+
+_STRING = _String()
+_layouts = {}
+
+
+def _layout_of(rosidl_type):
+    """The layout of one rosidl type (rosidl_parser.definition), a nested message's built once."""
+    if isinstance(rosidl_type, idl.BasicType):
+        size = _BASIC_SIZES.get(rosidl_type.typename)
+        if size is None:
+            raise ValueError(f'CDR type {rosidl_type.typename} is not one mtd writes')
+        return _Fixed(size, size)
+    if isinstance(rosidl_type, idl.AbstractWString):
+        raise ValueError('CDR wstrings are not a type mtd writes')
+    if isinstance(rosidl_type, idl.AbstractString):
+        return _STRING
+    if isinstance(rosidl_type, idl.NamespacedType):
+        module = __import__('.'.join(rosidl_type.namespaces), fromlist=[rosidl_type.name])
+        return message_layout(getattr(module, rosidl_type.name))
+    if isinstance(rosidl_type, idl.AbstractSequence):
+        return _Sequence(_layout_of(rosidl_type.value_type))
+    if isinstance(rosidl_type, idl.Array):
+        element = _layout_of(rosidl_type.value_type)
+        if isinstance(element, _Fixed) and element.size % element.align == 0:
+            return _Fixed(element.align, element.size * rosidl_type.size)
+        return _Struct([element] * rosidl_type.size)
+    raise ValueError(f'CDR type {type(rosidl_type).__name__} is not one mtd writes')
+
+
+def message_layout(cls):
+    """The CDR layout of a message class: a `_Struct` of its fields, or `_Fixed` if it is one flat run of numbers.
+
+    A flat struct (Point, Pose, ColorRGBA, Time) is written without a gap
+    when it starts aligned to its first field, and its size keeps the next
+    one of a sequence aligned the same: a sequence of them is skipped whole.
+    """
+    layout = _layouts.get(cls)
+    if layout is None:
+        fields = [_layout_of(t) for t in cls.SLOT_TYPES]
+        layout = _Struct(fields)
+        if fields and all(isinstance(f, _Fixed) for f in fields):
+            at, align = 0, fields[0].align
+            for f in fields:
+                if at % f.align or f.align > align:
+                    break
+                at += f.size
+            else:
+                if at % align == 0:
+                    layout = _Fixed(align, at)
+        _layouts[cls] = layout
+    return layout
+
+
+def zero_padding(data, cls):
+    """The CDR bytes `data` of a message of class `cls` with every alignment gap set to zero.
+
+    rclpy's serializer skips the gaps without writing them, so they hold
+    whatever its buffer held: the same message serializes to different
+    bytes from one process, or one call, to the next. Its length is its
+    size estimate, which aligns an empty sequence of numbers as if it held
+    some: up to 8 bytes past the data for each such sequence, zeroed too.
+    The data is left as it is; ValueError if the bytes do not have the
+    type's layout.
+    """
+    out = bytearray(data)
+    if out[:4] != _HEAD:
+        raise ValueError('not little-endian CDR')
+    walk = _Walk(out)
+    try:
+        end = walk.zero(4, message_layout(cls))
+    except (struct.error, IndexError):
+        end = -1
+    if not 0 <= len(out) - end <= 8 * walk.empty:
+        raise ValueError(f'{len(out)} bytes are not a {cls.__name__} in CDR')
+    out[end:] = bytes(len(out) - end)
+    return bytes(out)
+
+
+class _Walk:
+    """One pass over CDR bytes: each gap zeroed, the empty sequences of numbers counted."""
+
+    def __init__(self, out):
+        self.out, self.empty = out, 0
+
+    def align(self, at, align):
+        """Where `at` moves to for `align` (offsets count from after the 4-byte encapsulation), its gap zeroed."""
+        gap = -(at - 4) % align
+        if gap:
+            self.out[at:at + gap] = bytes(gap)
+        return at + gap
+
+    def zero(self, at, layout):
+        if isinstance(layout, _Fixed):
+            return self.align(at, layout.align) + layout.size
+        if isinstance(layout, _Struct):
+            for field in layout.fields:
+                at = self.zero(at, field)
+            return at
+        at = self.align(at, 4)
+        (count,) = _U32.unpack_from(self.out, at)
+        at += 4
+        if isinstance(layout, _String):
+            return at + count
+        element = layout.element
+        if count > len(self.out):
+            raise IndexError('a sequence longer than the message')
+        if isinstance(element, _Fixed):
+            if count == 0:
+                self.empty += 1
+                return at
+            return self.align(at, element.align) + count * element.size
+        for _ in range(count):
+            at = self.zero(at, element)
+        return at
+
+
+def serialize(msg):
+    """rclpy's CDR bytes of `msg` with the alignment gaps zeroed: the same message gives the same bytes."""
+    return zero_padding(serialize_message(msg), type(msg))

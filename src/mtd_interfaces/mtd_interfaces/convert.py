@@ -270,7 +270,7 @@ def decode_step_record(data, n_sensors):
 
 
 def record_messages(snapshot, commands, answered_last, scenario, marker_period):
-    """(topic, message) of everything the world published or heard at a step, rebuilt from its step record.
+    """(topic, bytes) of everything the world published or heard at a step, rebuilt from its step record.
 
     The same converters build them as the world and the agents do, so the
     evaluator's bag and meter get the bytes that travelled, and `mtd sim
@@ -310,28 +310,30 @@ VIEW_TOPICS = (topics.CLOCK_TOPIC, topics.TARGETS, topics.SENSOR_POSES, topics.M
 
 
 def view_messages(snapshot, scenario, marker_period, wanted=VIEW_TOPICS):
-    """(topic, message) of /clock, the ground truth, the poses and, every `marker_period` steps, the markers.
+    """(topic, bytes) of /clock, the ground truth, the poses and, every `marker_period` steps, the markers.
 
-    Only the topics in `wanted` are built: the world builds what somebody reads.
+    Only the topics in `wanted` are built: the world builds what somebody
+    reads. The bytes are zero-padded (`cdr.serialize`): the world, the
+    evaluator and `mtd sim --bag` write the same bytes for the same step.
     """
     step = snapshot.step
-    builders = {topics.CLOCK_TOPIC: lambda: clock_msg(step),
+    builders = {topics.CLOCK_TOPIC: lambda: cdr.serialize(clock_msg(step)),
                 topics.TARGETS: lambda: targets_cloud(step, snapshot.targets),
-                topics.SENSOR_POSES: lambda: pose_array(step, snapshot.sensors)}
+                topics.SENSOR_POSES: lambda: cdr.serialize(pose_array(step, snapshot.sensors))}
     if marker_period > 0 and step % marker_period == 0:
-        builders[topics.MARKERS] = lambda: view_markers(step, snapshot, scenario.fov, scenario.obstacles, scenario.area)
+        builders[topics.MARKERS] = lambda: cdr.serialize(
+            view_markers(step, snapshot, scenario.fov, scenario.obstacles, scenario.area))
     return [(topic, build()) for topic, build in builders.items() if topic in wanted]
 
 
 def step_messages(snapshot, answered_last, scenario, marker_period):
-    """(topic, message) of all the world publishes at a step, ground truth first.
+    """(topic, bytes) of all the world publishes at a step: the views, then the observations.
 
     The evaluator rebuilds them from the world's step record and `mtd sim
     --bag` builds them from the engine's snapshot, so both bags hold the
-    messages the world published.
+    messages the world published, in the same order.
     """
-    views = view_messages(snapshot, scenario, marker_period)
-    return views[1:2] + views[:1] + observation_messages(snapshot, answered_last) + views[2:]
+    return view_messages(snapshot, scenario, marker_period) + observation_messages(snapshot, answered_last)
 
 
 def command_msg(step, sensor_id, displacement):

@@ -26,7 +26,7 @@ import numpy as np
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
@@ -36,7 +36,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from mtd_core.engine import warm_up, world_rng
 from mtd_core.scenario import CASES, ScenarioError, load_scenario
 from mtd_core.world import World
-from mtd_interfaces import auth, convert, topics
+from mtd_interfaces import auth, cdr, convert, topics
 from mtd_interfaces.node_main import run_node
 
 
@@ -86,7 +86,7 @@ class WorldNode(Node):
         self.said = {}
         self.agent_dropped = {}      # sensor -> its drop rows, as its last beacon said
         self.last_words = set()      # the agents that have said their 'last' (with their final drop rows)
-        obstacles = serialize_message(convert.obstacles_marker(self.scenario.obstacles, warmup))
+        obstacles = cdr.serialize(convert.obstacles_marker(self.scenario.obstacles, warmup))
         self.obstacles_pub.publish(self.key.seal(obstacles, topics.OBSTACLES, auth.WORLD))
         self.view_pubs = {topics.CLOCK_TOPIC: self.clock_pub, topics.TARGETS: self.targets_pub,
                           topics.SENSOR_POSES: self.poses_pub, topics.MARKERS: self.markers_pub}
