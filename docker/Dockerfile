@@ -26,14 +26,16 @@ RUN apt-get update \
       python3-pip \
  && rm -rf /var/lib/apt/lists/*
 
-# mcap (the bag writer in mtd_interfaces, python3-mcap in package.xml) and
-# mcap-ros2-support are on PyPI only. requirements.txt is the constraints
-# file, so they and what they pull in (lz4, zstandard) get exactly the
-# versions the development venv pins. --break-system-packages: Ubuntu 24.04
-# marks its Python as externally managed; pip installs to /usr/local.
+# mcap (the bag writer in mtd_interfaces, python3-mcap in package.xml),
+# mcap-ros2-support and foxglove-sdk (the Foxglove bridge, and the command
+# line the launch file parses its arguments with) are on PyPI only.
+# requirements.txt is the constraints file, so they and what they pull in
+# (lz4, zstandard) get exactly the versions the development venv pins.
+# --break-system-packages: Ubuntu 24.04 marks its Python as externally
+# managed; pip installs to /usr/local.
 COPY requirements.txt /tmp/requirements.txt
 RUN python3 -m pip install --break-system-packages --no-cache-dir \
-      -c /tmp/requirements.txt mcap mcap-ros2-support \
+      -c /tmp/requirements.txt mcap mcap-ros2-support foxglove-sdk \
  && rm /tmp/requirements.txt
 
 WORKDIR /ws

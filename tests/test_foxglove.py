@@ -522,3 +522,75 @@ def test_a_frozen_bridge_with_every_reader_made_holds_up_nothing():
         proc.kill()
     check_whole_and_equal_to_sim(proc, out, err, steps)
     assert not bridge.is_running()              # and the launcher still stopped it (SIGKILL after the grace)
+
+
+def world_log(launcher, within=90.0):
+    """The world's log, in the launcher's own folder (where its run key is), once the world runs."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        for child in psutil.Process(launcher.pid).children():
+            if _runs(child, 'mtd_world/world'):
+                key = next(part for part in child.cmdline() if part.startswith('run_key_file:='))
+                return Path(key.split(':=', 1)[1]).parent / 'world.log'
+        time.sleep(0.1)
+    raise AssertionError('the world did not start')
+
+
+async def watch_once_held(port, log, within):
+    """A client that connects only once the world says it holds the first step, then collects until the end."""
+    deadline = time.monotonic() + 90.0
+    while 'holding the first step until a viewer subscribes' not in (log.read_text() if log.exists() else ''):
+        assert time.monotonic() < deadline, 'the world never held its first step'
+        await asyncio.sleep(0.1)
+    await asyncio.sleep(2.0)                  # and held it a while: the run would be over without the hold
+    client = await (await Client.connect(port)).handshake()
+    await client.subscribe(SERVED)
+    return await client.collect(within)
+
+
+def test_foxglove_wait_holds_the_first_step_until_a_client_subscribes(tmp_path):
+    """A client that comes once the graph is ready, and 2 s later, still sees the run from its first step.
+
+    Without the hold the first steps would be over by then (150 steps take 1.5 s on a quiet host): the client
+    gets /clock from step WARMUP on and the markers of step WARMUP, and the start event says the run was watched.
+    """
+    port, bag = free_port(), tmp_path / 'run.mcap'
+    proc = start_mtd('launch', '--algorithm', ALGORITHM, '--case', CASE, '--seed', str(SEED), '--steps', str(STEPS),
+                     '--warmup', str(WARMUP), '--bag', str(bag), '--json', '--foxglove', str(port), '--foxglove-wait', '60')
+    try:
+        client = asyncio.run(watch_once_held(port, world_log(proc), within=120.0))
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    check_whole_and_equal_to_sim(proc, out, err)
+    assert f'holds its first step until a Foxglove client is subscribed on ws://127.0.0.1:{port}, at most 60 s' in err
+    assert 'unwatched' not in err
+    clock_steps = [topics.step_of(msg.clock) for _, msg in client.decoded(topics.CLOCK_TOPIC)]
+    assert clock_steps[0] == WARMUP and clock_steps[-1] == WARMUP + STEPS - 1, clock_steps[:5]
+    marker_steps = [topics.step_of(array.markers[0].header.stamp) for _, array in client.decoded(topics.MARKERS)]
+    assert marker_steps == list(range(WARMUP, WARMUP + STEPS, 10)), marker_steps
+    (start,) = [json.loads(m.msg.data) for m in read_bag(bag, topics=[topics.EVENTS]) if '"start"' in m.msg.data]
+    assert start['watched'] is True
+
+
+def test_foxglove_wait_without_a_client_goes_on_unwatched_and_says_so():
+    proc = mtd('launch', '--steps', '20', '--warmup', str(WARMUP), '--no-bag', '--json', '--foxglove', str(free_port()),
+               '--foxglove-wait', '2', timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert 'mtd launch: run 0: no Foxglove client subscribed within --foxglove-wait 2 s: the run went on unwatched' \
+        in proc.stderr
+    assert json.loads(proc.stdout)['complete'] == [True]
+
+
+@pytest.mark.parametrize('flags, says', [
+    (['--foxglove-wait'], '--foxglove-wait: give --foxglove [PORT] too'),
+    (['--foxglove', '--foxglove-wait', '0'], 'must be a positive finite number'),
+    (['--foxglove', '--foxglove-wait', '121'], 'must be at most 120'),
+    (['--foxglove', '--foxglove-wait', 'soon'], 'must be a positive finite number'),
+    (['--foxglove', '--foxglove-wait', '--nodes', 'agent:0-4', '--run-key-file', 'KEY'],
+     '--foxglove-wait: the world holds the first step, and --nodes starts none here'),
+])
+def test_bad_foxglove_wait_flags_are_one_line_and_exit_2(flags, says, tmp_path):
+    key = str(auth.write_key_file(tmp_path / 'run.key'))
+    proc = mtd('launch', '--steps', '5', '--no-bag', *[key if flag == 'KEY' else flag for flag in flags])
+    assert says in one_error_line(proc, 'launch')

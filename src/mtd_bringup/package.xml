@@ -12,6 +12,8 @@
   <exec_depend>mtd_world</exec_depend>
   <exec_depend>mtd_sensor_agent</exec_depend>
   <exec_depend>mtd_evaluator</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

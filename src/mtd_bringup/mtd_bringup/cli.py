@@ -39,6 +39,10 @@ class _Parser(argparse.ArgumentParser):
 MAX_JOBS = 256
 #: Seconds a command may be told to wait (--agent-timeout, --delay): time.sleep refuses much more.
 MAX_WAIT = 3600.0
+#: Seconds `mtd launch --foxglove-wait` holds the first step by default, and at most: the agents give up on a
+#: world that has not started within 180 s (agent_node.FIRST_CONTACT_S), and the graph may take some of that.
+DEFAULT_VIEWER_WAIT = 60.0
+MAX_VIEWER_WAIT = 120.0
 
 
 def _whole_number(text, low, kind, high=None):
@@ -284,6 +288,10 @@ def build_parser():
                    help='the run key (any file of 16 or more random bytes, e.g. head -c 32 /dev/urandom > run.key); '
                         'default: a fresh key for each run')
     _add_foxglove_args(p)
+    p.add_argument('--foxglove-wait', type=_float_type(0, strict=True, high=MAX_VIEWER_WAIT), nargs='?',
+                   const=DEFAULT_VIEWER_WAIT, default=None, metavar='SECONDS',
+                   help='hold the first step until a Foxglove client is subscribed, at most SECONDS '
+                        f'(default {DEFAULT_VIEWER_WAIT:g}); with --foxglove')
     p.set_defaults(func=launch.main)
 
     from . import discovery

@@ -10,6 +10,7 @@ to the bag, and stops every process it started, Ctrl-C included.
 """
 
 import contextlib
+import dataclasses
 import datetime
 import json
 import shutil
@@ -41,7 +42,7 @@ def default_bag_path(scenario, case, algorithm, run):
 
 
 def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_sensors,
-                  summary_path, bag_path, agent_timeout, key_path, startup_timeout=120.0):
+                  summary_path, bag_path, agent_timeout, key_path, startup_timeout=120.0, viewer_wait=0.0):
     """(name, package, executable, node name, parameters) of every process of one run.
 
     Every node gets the run's whole description it can check (scenario,
@@ -51,7 +52,8 @@ def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
     waits for an agent, so a dead agent never takes its waiting peers down
     with it; agents and evaluator give up on a world silent for three
     agent timeouts. The evaluator joins the lockstep without a missing agent
-    when the world gives up on it, not later.
+    when the world gives up on it, not later. With `viewer_wait` the world
+    holds the first step until a viewer reads /clock, at most that long.
     """
     # No node reads sim time: the nodes' timers run on the steady clock, the bag's log times come from the
     # world's step records, and a /clock subscription would be one more delivery per node and step.
@@ -60,6 +62,8 @@ def node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
     world_timeout = 3 * agent_timeout
     world = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
              'agent_timeout': agent_timeout, 'startup_timeout': startup_timeout}
+    if viewer_wait > 0:
+        world['viewer_wait'] = float(viewer_wait)
     evaluator = {**common, 'case': case, 'algorithm': algorithm, 'steps': steps, 'warmup': warmup,
                  'summary_path': str(summary_path), 'bag_path': str(bag_path or ''), 'world_timeout': world_timeout,
                  'startup_timeout': startup_timeout}
@@ -157,10 +161,28 @@ def foxglove_address(args):
     return address
 
 
+def run_processes(scenario_path, case, algorithm, seed, run, steps, warmup, n_sensors, summary_path, bag_path, key_path,
+                  agent_timeout=5.0, startup_timeout=120.0, agents_per_process=1, nodes=None, foxglove=None,
+                  foxglove_wait=0.0):
+    """(process name, package, executable, node name, parameters) of every process one run starts here.
+
+    `mtd launch` starts these, and so does the ROS 2 launch file
+    (launch/mtd.launch.py): one list, so the two cannot drift apart.
+    `nodes`, `agents_per_process`, `foxglove` and `foxglove_wait` as `launch_run` takes them.
+    """
+    commands = node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, n_sensors,
+                             summary_path, bag_path, agent_timeout, key_path, startup_timeout, foxglove_wait)
+    wanted = set(nodes) if nodes is not None else {c[0] for c in commands}
+    if foxglove is not None:
+        commands.append(foxglove_command(scenario_path, key_path, *foxglove))
+        wanted.add('foxglove')
+    return process_plan(commands, wanted, agents_per_process)
+
+
 def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmup, bag_path,
                agent_timeout=5.0, on_start=None, keep_logs=None, timeout=None, key_file=None,
                nodes=None, domain_id=None, discovery=LOCALHOST, startup_timeout=120.0, agents_per_process=1,
-               foxglove=None):
+               foxglove=None, foxglove_wait=0.0):
     """One distributed run, or this host's part of it; returns the evaluator's summary (None without one).
 
     `nodes`: the names to start here (default: all). `domain_id`: the run's
@@ -169,7 +191,8 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
     fresh one, which only works when every node runs here). `agents_per_process`:
     see `process_plan`. `foxglove`: (host, port) to serve the run on with the
     Foxglove bridge, one more process that nothing waits for; a bridge that
-    fails is a warning.
+    fails is a warning. `foxglove_wait`: seconds the world holds the first
+    step for a Foxglove client (0: none).
     """
     lease = DomainLease() if domain_id is None else contextlib.nullcontext()
     with lease, tempfile.TemporaryDirectory(prefix='mtd-launch-') as tmp:
@@ -180,14 +203,11 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
         procs = ProcessGroup(env, tmp)
         total = warmup + steps
         timeout = timeout or startup_timeout + 60.0 + total * 0.5
-        commands = node_commands(scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors,
-                                 summary_path, bag_path, agent_timeout, key_path, startup_timeout)
-        wanted = set(nodes) if nodes is not None else {c[0] for c in commands}
+        plan = run_processes(scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors, summary_path,
+                             bag_path, key_path, agent_timeout, startup_timeout, agents_per_process, nodes, foxglove,
+                             foxglove_wait)
         try:
-            if foxglove is not None:
-                commands.append(foxglove_command(scenario_path, key_path, *foxglove))
-                wanted.add('foxglove')
-            for name, package, exe, node_name, params in process_plan(commands, wanted, agents_per_process):
+            for name, package, exe, node_name, params in plan:
                 procs.start(name, [str(resolve_executable(package, exe)), *ros_args(node_name, params)])
             if on_start is not None:
                 on_start(domain, procs)
@@ -242,6 +262,11 @@ def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def unwatched(summary):
+    """Whether the world gave up waiting for a viewer (--foxglove-wait) and ran the run unwatched."""
+    return any(e.get('event') == 'start' and e.get('watched') is False for e in summary.get('events', []))
+
+
 def degraded_lines(summary):
     """Why a run is not a whole one: each sensor lost (from which step, why), and steps the evaluator missed."""
     lines = [f'sensor {d["sensor"]} lost from step {d["step"]}: {d["reason"]}' for d in summary.get('degraded', [])]
@@ -254,11 +279,25 @@ def degraded_lines(summary):
     return lines
 
 
-def main(args):
+@dataclasses.dataclass(frozen=True)
+class Choices:
+    """What `mtd launch ARGS` runs, checked: the scenario, the steps, the nodes started here, the bag, the bridge."""
+
+    scenario: object
+    scenario_path: str
+    steps: int
+    warmup: int
+    nodes: object           # the node names to start here, None for all
+    discovery: Discovery
+    records_bag: bool
+    foxglove: object        # (host, port) of the bridge, or None
+    foxglove_wait: float    # seconds the first step waits for a Foxglove client, 0 for none
+
+
+def checked_choices(args):
+    """The `Choices` of parsed `mtd launch` arguments, before anything starts; UsageError says what is wrong."""
     scenario = load_scenario(args.scenario)
-    scenario_path = str(resolve_path(args.scenario).resolve())
     steps = args.steps or scenario.steps
-    warmup = scenario.warmup if args.warmup is None else args.warmup
     check_run(scenario, args.algorithm, steps)
     try:
         nodes = parse_nodes(args.nodes, scenario.n_sensors) if args.nodes else None
@@ -272,17 +311,40 @@ def main(args):
         raise UsageError('--nodes starts part of a run: give every part the same --run-key-file')
     if nodes is not None and 'evaluator' not in nodes and not args.no_bag and args.bag:
         raise UsageError('--bag: the bag is written where the evaluator runs, and --nodes starts none here')
-    records_bag = not args.no_bag and (nodes is None or 'evaluator' in nodes)
-    foxglove = foxglove_address(args)
+    foxglove_wait = args.foxglove_wait
+    if foxglove_wait is not None and args.foxglove is None:
+        raise UsageError('--foxglove-wait: give --foxglove [PORT] too')
+    if foxglove_wait is not None and nodes is not None and 'world' not in nodes:
+        raise UsageError('--foxglove-wait: the world holds the first step, and --nodes starts none here')
+    return Choices(scenario, str(resolve_path(args.scenario).resolve()), steps,
+                   scenario.warmup if args.warmup is None else args.warmup, nodes, discovery,
+                   not args.no_bag and (nodes is None or 'evaluator' in nodes), foxglove_address(args),
+                   foxglove_wait or 0.0)
+
+
+def run_bag_path(args, choices, run):
+    """Where run `run` records its bag (None: no bag here): --bag, with -runN when there are several, or runs/."""
+    if not choices.records_bag:
+        return None
+    if not args.bag:
+        return default_bag_path(choices.scenario.name, args.case, args.algorithm, run)
+    bag = Path(args.bag)
+    return bag.with_name(f'{bag.stem}-run{run}{bag.suffix}') if args.runs > 1 else bag
+
+
+def main(args):
+    choices = checked_choices(args)
+    scenario, scenario_path, steps, warmup = choices.scenario, choices.scenario_path, choices.steps, choices.warmup
+    nodes, foxglove = choices.nodes, choices.foxglove
+    if choices.foxglove_wait:
+        print(f'mtd launch: each run holds its first step until a Foxglove client is subscribed on '
+              f'ws://{foxglove[0]}:{foxglove[1]}, at most {choices.foxglove_wait:g} s', file=sys.stderr)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     summaries, runs, bags = [], [], []
     with Progress(args.runs, label=f'launch {args.algorithm}/{args.case}') as bar:
         for run in range(args.runs):
-            bag = None
-            if records_bag:
-                bag = Path(args.bag) if args.bag else default_bag_path(scenario.name, args.case, args.algorithm, run)
-                if args.bag and args.runs > 1:
-                    bag = bag.with_name(f'{bag.stem}-run{run}{bag.suffix}')
+            bag = run_bag_path(args, choices, run)
+            if bag is not None:
                 prepare_bag(bag)
                 bags.append(str(bag))
             try:
@@ -290,8 +352,9 @@ def main(args):
                 summary = launch_run(scenario, scenario_path, args.case, args.algorithm, args.seed, run,
                                      steps, warmup, bag, agent_timeout=args.agent_timeout, keep_logs=logs,
                                      key_file=args.run_key_file, nodes=nodes, domain_id=args.domain_id,
-                                     discovery=discovery, startup_timeout=args.startup_timeout,
-                                     agents_per_process=args.agents_per_process, foxglove=foxglove)
+                                     discovery=choices.discovery, startup_timeout=args.startup_timeout,
+                                     agents_per_process=args.agents_per_process, foxglove=foxglove,
+                                     foxglove_wait=choices.foxglove_wait)
             except LaunchError as exc:
                 print(f'mtd launch: error: {exc}', file=sys.stderr)
                 return 1
@@ -333,6 +396,10 @@ def main(args):
                 print(f'  run {run}: {line}')
         for bag in bags:
             print(f'  bag: {bag} (node logs in {Path(bag).stem}.logs/)')
+    for run, summary in enumerate(runs):
+        if unwatched(summary):
+            print(f'mtd launch: run {run}: no Foxglove client subscribed within --foxglove-wait '
+                  f'{choices.foxglove_wait:g} s: the run went on unwatched', file=sys.stderr)
     if any(degraded) and not args.accept_degraded:
         bad = [str(run) for run, lines in enumerate(degraded) if lines]
         print(f'mtd launch: run {", ".join(bad)} degraded: not a whole run (--accept-degraded accepts it)',

@@ -56,6 +56,10 @@ class WorldNode(Node):
         self.marker_period = self.declare_parameter('marker_period', 10).value
         self.wait_for_evaluator = self.declare_parameter('wait_for_evaluator', True).value
         self.end_ack_timeout = self.declare_parameter('end_ack_timeout', 3.0).value
+        self.viewer_wait = self.declare_parameter('viewer_wait', 0.0).value
+        self.held_for_viewer = self.viewer_wait > 0
+        self.viewer_since = None
+        self.unwatched = False
         self.key = auth.RunKey.from_file(self.declare_parameter('run_key_file', '').value)
         if case not in CASES:
             raise ScenarioError(f'parameter case: must be one of {", ".join(CASES)}, got {case!r}')
@@ -143,14 +147,38 @@ class WorldNode(Node):
             self.get_logger().warning('waiting for the evaluator (wait_for_evaluator:=false runs without one)',
                                       throttle_duration_sec=10.0, skip_first=True)
             return
+        if not self.watched_or_waited():
+            return
         for i in missing:
             self.report('timeout', sensor=i, step=self.world.step_index, reason='never joined')
             self.live.discard(i)
         self.evaluator_live = evaluator and self.wait_for_evaluator
+        watched = {'watched': not self.unwatched} if self.held_for_viewer else {}
         self.report('start', steps=self.total_steps, sensors=self.scenario.n_sensors, live=sorted(self.live),
-                    evaluator=self.evaluator_live, run=self.description)
+                    evaluator=self.evaluator_live, run=self.description, **watched)
         self.stepping_since = time.monotonic()
         self.publish_step()
+
+    def watched_or_waited(self):
+        """True once somebody reads /clock (a Foxglove bridge does while a client is subscribed), or after `viewer_wait` s.
+
+        With `viewer_wait` 0 (the default) the run never waits for a viewer.
+        Otherwise the first step is held, once the rest of the graph is
+        ready, until a reader of /clock is matched, at most `viewer_wait`
+        seconds; then the run goes on unwatched, and the start event says so.
+        """
+        if self.viewer_wait <= 0 or self.clock_pub.get_subscription_count() > 0:
+            return True
+        now = time.monotonic()
+        if self.viewer_since is None:
+            self.viewer_since = now
+            self.get_logger().info(f'holding the first step until a viewer subscribes, at most {self.viewer_wait:g} s')
+        if now - self.viewer_since < self.viewer_wait:
+            return False
+        self.get_logger().warning(f'no viewer subscribed within {self.viewer_wait:g} s: the run goes on unwatched')
+        self.viewer_wait = 0.0
+        self.unwatched = True
+        return True
 
     def on_join(self, msg):
         """An agent's sealed 'ready' (it has built its algorithm and made its publishers), then its beacons."""
