@@ -16,6 +16,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from mtd_interfaces.bag import read_bag, read_metadata
+from mtd_interfaces.cdr import read_stamp_ns
+from mtd_interfaces.topics import STEP_NS
 
 STEPS, WARMUP = 40, 100
 
@@ -94,13 +96,15 @@ def test_two_grids_of_one_command_give_byte_identical_tables(tmp_path):
     assert lines[0] == lines[1] and len(lines[0]) == 6
 
 
-def test_two_launch_bags_hold_the_same_messages_but_the_run_time_and_the_peers_order(tmp_path):
+def test_two_launch_bags_hold_the_same_messages_but_the_run_time_and_the_peers_place(tmp_path):
     """What `mtd launch --bag` cannot make identical, and nothing else.
 
-    The end event carries `wall_s`, the run's measured wall time; the agents'
-    peer messages of a step reach the evaluator in the order DDS delivers
-    them, and it records them as they come. Everything else, metadata
-    included, is the same bytes.
+    The end event carries `wall_s`, the run's measured wall time. The
+    agents' peer messages reach the evaluator in the order DDS delivers
+    them, and it records them as they come: a step's peers in any order,
+    and a peer message of step t + 1 that overtakes the step record of t
+    is logged at t (`RunRecorder.write_step`). Everything else, metadata
+    included, is the same bytes in the same order.
     """
     bags = []
     for name in ('a', 'b'):
@@ -110,16 +114,19 @@ def test_two_launch_bags_hold_the_same_messages_but_the_run_time_and_the_peers_o
     assert read_metadata(bags[0]) == read_metadata(bags[1])
     runs = []
     for bag in bags:
-        messages = []
+        messages, peers = [], []
         for m in read_bag(bag, raw=True):
             data = bytes(m.msg)
+            if m.topic == '/mtd/peers':
+                step = read_stamp_ns(data) // STEP_NS
+                assert m.log_time_ns // STEP_NS in (step, step - 1)
+                peers.append(data)
+                continue
             if m.topic == '/mtd/events' and b'"event": "end"' in data:
                 end = json.loads(data[8:-1])
                 assert end.pop('wall_s') > 0
                 data = json.dumps(end)
             messages.append((m.topic, m.log_time_ns, data))
-        runs.append(messages)
-    assert sorted(runs[0]) == sorted(runs[1])
-    assert [m for m in runs[0] if m[0] != '/mtd/peers'] == [m for m in runs[1] if m[0] != '/mtd/peers']
-    steps = {t for topic, t, _ in runs[0] if topic == '/mtd/peers'}
-    assert len(steps) == STEPS
+        runs.append((messages, sorted(peers)))
+    assert runs[0] == runs[1]
+    assert len(runs[0][1]) == 5 * STEPS                   # sj: every agent sends every step
