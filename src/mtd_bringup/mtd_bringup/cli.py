@@ -11,7 +11,7 @@ from mtd_core.algorithms import AlgorithmError
 from mtd_core.checks import MAX_RUNS, MAX_SEED, MAX_SENSORS, MAX_STEPS, MAX_WARMUP, short
 from mtd_core.scenario import CASES, ScenarioError
 
-from .errors import UsageError
+from .errors import UsageError, one_line
 
 
 def _add_run_args(p, runs_default=1):
@@ -35,16 +35,14 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def one_line(message, limit=300):
-    """`message` on one line of at most `limit` characters: argparse quotes what it was given, however long."""
-    text = ' '.join(str(message).split())
-    return text if len(text) <= limit else text[:limit - 3] + '...'
-
-
 #: Worker processes: far above any machine's cores, low enough that a typo is not a fork bomb.
 MAX_JOBS = 256
 #: Seconds a command may be told to wait (--agent-timeout, --delay): time.sleep refuses much more.
 MAX_WAIT = 3600.0
+#: Seconds `mtd launch --foxglove-wait` holds the first step by default, and at most: the agents give up on a
+#: world that has not started within 180 s (agent_node.FIRST_CONTACT_S), and the graph may take some of that.
+DEFAULT_VIEWER_WAIT = 60.0
+MAX_VIEWER_WAIT = 120.0
 
 
 def _whole_number(text, low, kind, high=None):
@@ -290,6 +288,10 @@ def build_parser():
                    help='the run key (any file of 16 or more random bytes, e.g. head -c 32 /dev/urandom > run.key); '
                         'default: a fresh key for each run')
     _add_foxglove_args(p)
+    p.add_argument('--foxglove-wait', type=_float_type(0, strict=True, high=MAX_VIEWER_WAIT), nargs='?',
+                   const=DEFAULT_VIEWER_WAIT, default=None, metavar='SECONDS',
+                   help='hold the first step until a Foxglove client is subscribed, at most SECONDS '
+                        f'(default {DEFAULT_VIEWER_WAIT:g}); with --foxglove')
     p.set_defaults(func=launch.main)
 
     from . import discovery
