@@ -1,17 +1,19 @@
 """Planar geometry of sensors, targets and segment obstacles.
 
-The hot paths (line of sight, crossing tests) are vectorised numpy over
-arrays of points and segments; shapely builds the visible FOV polygon when a
-polygon is wanted (Krishna's transit times, plots), and the two agree.
+The hot paths (line of sight, crossing tests, the bounce) are compiled loops
+over points and segments (geometry_kernels.py); shapely builds the visible FOV
+polygon when a polygon is wanted (Krishna's transit times, plots), and the two
+agree.
 """
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
 import shapely
 from shapely.geometry import Point, Polygon, box
+
+from . import geometry_kernels
 
 _EMPTY_SEGMENTS = np.zeros((0, 4))
 
@@ -76,55 +78,19 @@ def _cross(ox, oy, ax, ay, bx, by):
     return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
 
 
-@functools.lru_cache(maxsize=64)
-def _prepared(raw, m):
-    """Columns of m segments given as their bytes: x1, y1, x2, y2, x2 - x1, y2 - y1 and the bounding boxes.
-
-    segments_cross is called every step with the same few obstacles; what
-    depends on them alone is computed once.
-    """
-    seg = np.frombuffer(raw, dtype=float).reshape(m, 4)
-    ax, ay, bx, by = seg.T
-    cols = np.stack([ax, ay, bx, by, bx - ax, by - ay,
-                     np.minimum(ax, bx), np.maximum(ax, bx), np.minimum(ay, by), np.maximum(ay, by)])
-    cols.setflags(write=False)
-    return cols
-
-
 def segments_cross(p, q, segments):
     """(N, M) bool: does segment p[n]q[n] meet obstacle m (touching counts).
 
     Touching counts as meeting so that a sensor can neither look along nor
     step onto an obstacle: the conservative reading of "cannot see through,
-    cannot cross".
+    cannot cross". Two segments meet when their bounding boxes overlap and
+    each one's ends are not strictly on one side of the other's line
+    (collinear pieces pass the side test even when disjoint: the boxes
+    decide those).
     """
-    p = np.asarray(p, dtype=float).reshape(-1, 2)
-    q = np.asarray(q, dtype=float).reshape(-1, 2)
-    segments = as_segments(segments)
-    if len(segments) == 0 or len(p) == 0:
-        return np.zeros((len(p), len(segments)), dtype=bool)
-    cols = _prepared(np.ascontiguousarray(segments, dtype=float).tobytes(), len(segments))
-    px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
-    # Most moves are nowhere near an obstacle: disjoint bounding boxes settle them cheaply,
-    # and the sign tests are done for the other pairs only.
-    near = np.minimum(px, qx)[:, None] <= cols[7]
-    near &= cols[6] <= np.maximum(px, qx)[:, None]
-    near &= np.minimum(py, qy)[:, None] <= cols[9]
-    near &= cols[8] <= np.maximum(py, qy)[:, None]
-    n, m = np.nonzero(near)
-    if not len(n):
-        return near
-    px, py, qx, qy = px[n], py[n], qx[n], qy[n]
-    ax, ay, bx, by, ex, ey = cols[:6, m]
-    ux, uy = qx - px, qy - py
-    # The sign tests of _cross(a, b, p), _cross(a, b, q), _cross(p, q, a) and _cross(p, q, b).
-    d1 = ex * (py - ay) - ey * (px - ax)
-    d2 = ex * (qy - ay) - ey * (qx - ax)
-    d3 = ux * (ay - py) - uy * (ax - px)
-    d4 = ux * (by - py) - uy * (bx - px)
-    # Collinear pieces pass the sign test even when disjoint: the bounding boxes decide those.
-    near[n, m] = (d1 * d2 <= 0) & (d3 * d4 <= 0)
-    return near
+    p = np.ascontiguousarray(p, dtype=float).reshape(-1, 2)
+    q = np.ascontiguousarray(q, dtype=float).reshape(-1, 2)
+    return geometry_kernels.cross_table(p, q, as_segments(segments))
 
 
 def in_fov(sensors, points, fov):
@@ -135,17 +101,12 @@ def in_fov(sensors, points, fov):
 
 
 def visible(sensors, points, fov, segments):
-    """(S, N) bool: sensor s sees point n: inside its FOV with a clear line of sight."""
-    sensors = np.asarray(sensors, dtype=float).reshape(-1, 2)
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    seen = in_fov(sensors, points, fov)
-    segments = as_segments(segments)
-    if len(segments) == 0 or not seen.any():
-        return seen
-    s_idx, n_idx = np.nonzero(seen)
-    blocked = segments_cross(sensors[s_idx], points[n_idx], segments).any(axis=1)
-    seen[s_idx[blocked], n_idx[blocked]] = False
-    return seen
+    """(S, N) bool: sensor s sees point n: inside its FOV (`Fov.contains`) with a clear line of sight."""
+    sensors = np.ascontiguousarray(sensors, dtype=float).reshape(-1, 2)
+    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+    fov = as_fov(fov)
+    return geometry_kernels.visible(sensors, points, fov.shape == 'square', fov.reach, fov.reach ** 2,
+                                    as_segments(segments))
 
 
 def point_segment_distance(points, segments):
@@ -200,33 +161,15 @@ def wall_frame(wall, frame='wall'):
     }[wall]
 
 
-def direction(segment):
-    """Unit vector along a segment (x1, y1, x2, y2), from its first end to its second."""
-    d = segment[2:4] - segment[0:2]
-    d /= np.hypot(*d)
-    return d
-
-
-def mirror(velocity, segment):
-    """The velocity mirrored about the line of a segment: how a target bounces off an obstacle."""
-    d = direction(segment)
-    return 2.0 * np.dot(velocity, d) * d - velocity
-
-
 def bounce_step(start, velocity, segments):
     """One straight step of each point at its velocity; a step that would meet an obstacle bounces.
 
     A bouncing point keeps its place for the step and its velocity is
-    mirrored about the first obstacle its step meets (`mirror`). Returns the
-    new positions; `velocity` (N, 2) is updated in place.
+    mirrored about the line of the first obstacle its step meets: with d the
+    unit vector along it, v becomes 2 (v . d) d - v. Returns the new
+    positions; `velocity` (N, 2) is updated in place.
     """
-    new = start + velocity
-    if len(segments):
-        hits = segments_cross(start, new, segments)
-        for i in np.nonzero(hits.any(axis=1))[0]:
-            velocity[i] = mirror(velocity[i], segments[np.argmax(hits[i])])
-            new[i] = start[i]
-    return new
+    return geometry_kernels.bounce(start, velocity, as_segments(segments))
 
 
 def fov_box(sensor, fov):

@@ -12,8 +12,24 @@ instead of numpy's pairwise sum or a matrix product).
 """
 
 import numba
+import numba.extending
 
 
 def njit(function):
     """`function` compiled, cached on disk, callable without the GIL."""
     return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
+
+
+@numba.extending.intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma), for kernels that must equal numpy code that fuses.
+
+    `np.dot` of two 2-vectors is OpenBLAS's ddot, which on x86 hosts with
+    FMA computes `0.0 + fma(a1, b1, fma(a0, b0, 0.0))`; `geometry_kernels.dot`
+    writes that out so the kernels give its numbers on every host.
+    """
+    sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+    return sig, codegen

@@ -13,7 +13,7 @@ import json
 
 import numpy as np
 
-from . import geometry
+from . import geometry, geometry_kernels
 from .scenario import CASES
 
 #: Columns of a target table: id, x, y, vx, vy (velocity = last displacement).
@@ -92,26 +92,14 @@ class World:
     def _move_sensors(self, commands):
         """Clamp each command to the speed limit, keep sensors in the area and off obstacles.
 
-        A move that would cross an obstacle slides along it instead; if the
+        A move that would cross an obstacle slides along the first one it
+        meets instead (the move projected on it, kept in the area); if the
         slide crosses something too, the sensor stays put this step.
         """
         if not commands.any():
             return
-        area, vmax = self.scenario.area, self.scenario.sensor_speed
-        norm = np.hypot(commands[:, 0], commands[:, 1])
-        scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)
-        moves = commands * scale[:, None]
-        start = self.sensors
-        target = np.clip(start + moves, 0.0, area)
-        if len(self.obstacles):
-            hits = geometry.segments_cross(start, target, self.obstacles)
-            for i in np.nonzero(hits.any(axis=1))[0]:
-                direction = geometry.direction(self.obstacles[np.argmax(hits[i])])
-                slide = np.clip(start[i] + direction * np.dot(target[i] - start[i], direction), 0.0, area)
-                if geometry.segments_cross(start[i], slide, self.obstacles).any():
-                    slide = start[i]
-                target[i] = slide
-        self.sensors = target
+        self.sensors = geometry_kernels.move_sensors(self.sensors, commands, self.scenario.area,
+                                                     self.scenario.sensor_speed, self.obstacles)
 
     def _move_targets(self):
         """Straight lines in the known case; a new heading every step in the unknown case.
@@ -137,7 +125,7 @@ class World:
         if self.case == 'unknown' and self.scenario.unknown_target_obstacle == 'follow':
             new = self._skirt_obstacles(t)
         else:
-            new = geometry.bounce_step(t[:, 1:3].copy(), t[:, 3:5], self.obstacles)
+            new = geometry.bounce_step(t[:, 1:3], t[:, 3:5], self.obstacles)
         t[:, 1:3] = new
         area = self.scenario.area
         inside = (new[:, 0] >= 0) & (new[:, 0] <= area) & (new[:, 1] >= 0) & (new[:, 1] <= area)
@@ -153,34 +141,9 @@ class World:
         blocked; if the walk is blocked too it turns back and waits the step.
         Returns the new positions; the velocities of `t` become the steps taken.
         """
-        start = t[:, 1:3].copy()
-        new = start + t[:, 3:5]
         if not len(self.obstacles):
-            return new
-        hits = geometry.segments_cross(start, new, self.obstacles)
-        blocked = hits.any(axis=1)
-        self.target_follow[~blocked] = 0.0
-        idx = np.nonzero(blocked)[0]
-        if not len(idx):
-            return new
-        # Along the first obstacle each step meets (geometry.direction, row by row).
-        d = self.obstacles[np.argmax(hits[idx], axis=1)]
-        d = d[:, 2:4] - d[:, 0:2]
-        d /= np.hypot(d[:, 0], d[:, 1])[:, None]
-        v = t[idx, 3:5]
-        # A target already walking keeps its direction; a newly blocked one takes the end its heading leans to.
-        sign = self.target_follow[idx]
-        for n in np.nonzero(sign == 0)[0]:
-            sign[n] = 1.0 if np.dot(v[n], d[n]) >= 0 else -1.0
-        walk = start[idx] + (sign * np.hypot(v[:, 0], v[:, 1]))[:, None] * d
-        # The walks are tested all at once: each target's test is its own.
-        back = geometry.segments_cross(start[idx], walk, self.obstacles).any(axis=1)
-        sign[back] = -sign[back]
-        walk[back] = start[idx[back]]
-        self.target_follow[idx] = sign
-        t[idx, 3:5] = walk - start[idx]
-        new[idx] = walk
-        return new
+            return t[:, 1:3] + t[:, 3:5]
+        return geometry_kernels.skirt(t[:, 1:3], t[:, 3:5], self.target_follow, self.obstacles)
 
     def _move_sources(self):
         """Unknown case: each source random-walks along its wall, reflected at the corners."""

@@ -1,0 +1,241 @@
+"""The compiled kernels equal, bit for bit, the numpy code they replaced, on random and degenerate inputs.
+
+Each `_numpy_*` function here is that numpy code as it was, kept only as
+the reference. Coordinates are drawn from a few small values as well as from
+any finite float, so collinear, touching and zero-length segments, points on
+FOV edges, signed zeros and empty arrays all come up. Equal means the same
+bytes: -0.0 and 0.0 differ.
+"""
+
+import dataclasses
+import fractions
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
+
+from mtd_core import geometry, geometry_kernels
+from mtd_core.scenario import load_scenario
+from mtd_core.world import World
+
+EXAMPLES = max(200, hsettings.default.max_examples)
+COORD = st.one_of(st.sampled_from([0.0, -0.0, 1.0, -1.0, 2.0, 0.5, 3.0, 1e-300]),
+                  st.floats(-1e3, 1e3, allow_nan=False), st.floats(-1e300, 1e300, allow_nan=False))
+POINTS = st.lists(st.tuples(COORD, COORD), max_size=12).map(lambda p: np.array(p, dtype=float).reshape(-1, 2))
+SEGMENTS = st.lists(st.tuples(COORD, COORD, COORD, COORD), max_size=6).map(
+    lambda s: np.array(s, dtype=float).reshape(-1, 4))
+
+
+def same(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def pairs(draw, n=None):
+    """Two (N, 2) point arrays of one length."""
+    p = draw(POINTS if n is None else st.just(n))
+    q = draw(st.lists(st.tuples(COORD, COORD), min_size=len(p), max_size=len(p)))
+    return p, np.array(q, dtype=float).reshape(-1, 2)
+
+
+def _numpy_segments_cross(p, q, segments):
+    p = np.asarray(p, dtype=float).reshape(-1, 2)
+    q = np.asarray(q, dtype=float).reshape(-1, 2)
+    segments = geometry.as_segments(segments)
+    if len(segments) == 0 or len(p) == 0:
+        return np.zeros((len(p), len(segments)), dtype=bool)
+    ax, ay, bx, by = segments.T
+    cols = np.stack([ax, ay, bx, by, bx - ax, by - ay,
+                     np.minimum(ax, bx), np.maximum(ax, bx), np.minimum(ay, by), np.maximum(ay, by)])
+    px, py, qx, qy = p[:, 0], p[:, 1], q[:, 0], q[:, 1]
+    near = np.minimum(px, qx)[:, None] <= cols[7]
+    near &= cols[6] <= np.maximum(px, qx)[:, None]
+    near &= np.minimum(py, qy)[:, None] <= cols[9]
+    near &= cols[8] <= np.maximum(py, qy)[:, None]
+    n, m = np.nonzero(near)
+    if not len(n):
+        return near
+    px, py, qx, qy = px[n], py[n], qx[n], qy[n]
+    ax, ay, bx, by, ex, ey = cols[:6, m]
+    ux, uy = qx - px, qy - py
+    d1 = ex * (py - ay) - ey * (px - ax)
+    d2 = ex * (qy - ay) - ey * (qx - ax)
+    d3 = ux * (ay - py) - uy * (ax - px)
+    d4 = ux * (by - py) - uy * (bx - px)
+    near[n, m] = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    return near
+
+
+def _numpy_visible(sensors, points, fov, segments):
+    sensors = np.asarray(sensors, dtype=float).reshape(-1, 2)
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    seen = geometry.in_fov(sensors, points, fov)
+    segments = geometry.as_segments(segments)
+    if len(segments) == 0 or not seen.any():
+        return seen
+    s_idx, n_idx = np.nonzero(seen)
+    blocked = _numpy_segments_cross(sensors[s_idx], points[n_idx], segments).any(axis=1)
+    seen[s_idx[blocked], n_idx[blocked]] = False
+    return seen
+
+
+def _numpy_direction(segment):
+    d = segment[2:4] - segment[0:2]
+    d /= np.hypot(*d)
+    return d
+
+
+def _numpy_bounce_step(start, velocity, segments):
+    new = start + velocity
+    if len(segments):
+        hits = _numpy_segments_cross(start, new, segments)
+        for i in np.nonzero(hits.any(axis=1))[0]:
+            d = _numpy_direction(segments[np.argmax(hits[i])])
+            velocity[i] = 2.0 * np.dot(velocity[i], d) * d - velocity[i]
+            new[i] = start[i]
+    return new
+
+
+def _numpy_move_sensors(start, commands, area, vmax, obstacles):
+    norm = np.hypot(commands[:, 0], commands[:, 1])
+    scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)
+    moves = commands * scale[:, None]
+    target = np.clip(start + moves, 0.0, area)
+    if len(obstacles):
+        hits = _numpy_segments_cross(start, target, obstacles)
+        for i in np.nonzero(hits.any(axis=1))[0]:
+            direction = _numpy_direction(obstacles[np.argmax(hits[i])])
+            slide = np.clip(start[i] + direction * np.dot(target[i] - start[i], direction), 0.0, area)
+            if _numpy_segments_cross(start[i], slide, obstacles).any():
+                slide = start[i]
+            target[i] = slide
+    return target
+
+
+def _numpy_skirt_obstacles(t, follow, obstacles):
+    start = t[:, 1:3].copy()
+    new = start + t[:, 3:5]
+    if not len(obstacles):
+        return new
+    hits = _numpy_segments_cross(start, new, obstacles)
+    blocked = hits.any(axis=1)
+    follow[~blocked] = 0.0
+    idx = np.nonzero(blocked)[0]
+    if not len(idx):
+        return new
+    d = obstacles[np.argmax(hits[idx], axis=1)]
+    d = d[:, 2:4] - d[:, 0:2]
+    d /= np.hypot(d[:, 0], d[:, 1])[:, None]
+    v = t[idx, 3:5]
+    sign = follow[idx]
+    for n in np.nonzero(sign == 0)[0]:
+        sign[n] = 1.0 if np.dot(v[n], d[n]) >= 0 else -1.0
+    walk = start[idx] + (sign * np.hypot(v[:, 0], v[:, 1]))[:, None] * d
+    back = _numpy_segments_cross(start[idx], walk, obstacles).any(axis=1)
+    sign[back] = -sign[back]
+    walk[back] = start[idx[back]]
+    follow[idx] = sign
+    t[idx, 3:5] = walk - start[idx]
+    new[idx] = walk
+    return new
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.floats(allow_nan=False, width=64), st.floats(allow_nan=False), st.floats(allow_nan=False),
+       st.floats(allow_nan=False))
+def test_dot_is_numpys_dot_of_two_vectors(a0, a1, b0, b1):
+    """np.dot of 2-vectors rounds as 0.0 + fma(a1, b1, fma(a0, b0, 0.0)) (OpenBLAS on this host), as the kernel does."""
+    a, b = np.array([a0, a1]), np.array([b0, b1])
+    with np.errstate(all='ignore'):
+        expected = np.dot(a, b)
+    assert same(geometry_kernels.dot(a0, a1, b0, b1), expected)
+    if all(np.isfinite([a0 * b0, a1 * b1, a0 * b0 + a1 * b1])):
+        exact = fractions.Fraction(a1) * fractions.Fraction(b1) + fractions.Fraction(float(a0 * b0))
+        assert float(exact) == expected, 'np.dot here is not one fused multiply-add after a product'
+
+
+@pytest.mark.parametrize('a, b', [(0.0, -0.0), (-0.0, 0.0), (1.0, np.nan), (np.nan, 1.0), (-1.0, 2.0), (2.0, -1.0)])
+def test_minimum_maximum_and_clip_are_numpys(a, b):
+    assert same(geometry_kernels.minimum(a, b), np.minimum(a, b))
+    assert same(geometry_kernels.maximum(a, b), np.maximum(a, b))
+    assert same(geometry_kernels.clip(a, 0.0, 1.0), np.clip(np.float64(a), 0.0, 1.0))
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS)
+def test_segments_cross_equals_the_numpy_code(data, segments):
+    p, q = pairs(data.draw)
+    with np.errstate(all='ignore'):
+        expected = _numpy_segments_cross(p, q, segments)
+    assert same(geometry.segments_cross(p, q, segments), expected)
+
+
+def test_segments_cross_of_touching_collinear_and_zero_length_segments():
+    seg = np.array([[0.0, 0.0, 2.0, 0.0], [1.0, 1.0, 1.0, 1.0]])
+    p = np.array([[2.0, 0.0], [3.0, 0.0], [1.0, 0.0], [1.0, 1.0], [1.0, 2.0], [-0.0, -1.0]])
+    q = np.array([[4.0, 0.0], [5.0, 0.0], [1.0, 0.0], [1.0, 1.0], [1.0, 3.0], [-0.0, 1.0]])
+    got = geometry.segments_cross(p, q, seg)
+    assert same(got, _numpy_segments_cross(p, q, seg))
+    assert got.tolist() == [[True, False], [False, False], [True, False], [False, True], [False, False],
+                            [True, False]]
+    assert geometry.segments_cross(np.zeros((0, 2)), np.zeros((0, 2)), seg).shape == (0, 2)
+    assert geometry.segments_cross(p, q, []).shape == (6, 0)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(POINTS, POINTS, SEGMENTS, st.sampled_from(['square', 'circle']),
+       st.one_of(st.sampled_from([0.0, 1.0, 2.0]), st.floats(0.0, 1e3)))
+def test_visible_equals_the_numpy_code(sensors, points, segments, shape, reach):
+    fov = geometry.Fov(shape, reach)
+    with np.errstate(all='ignore'):
+        expected = _numpy_visible(sensors, points, fov, segments)
+    assert same(geometry.visible(sensors, points, fov, segments), expected)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS)
+def test_bounce_step_equals_the_numpy_code(data, segments):
+    start, velocity = pairs(data.draw)
+    v_kernel, v_numpy = velocity.copy(), velocity.copy()
+    with np.errstate(all='ignore'):
+        expected = _numpy_bounce_step(start.copy(), v_numpy, segments)
+        got = geometry.bounce_step(start, v_kernel, segments)
+    assert same(got, expected) and same(v_kernel, v_numpy)
+
+
+def world_with(segments, area=600.0, vmax=3.0, case='unknown'):
+    scenario = dataclasses.replace(load_scenario('standard'), area=area, sensor_speed=vmax)
+    world = World(scenario, case, np.random.default_rng(0))
+    world.obstacles = segments
+    return world
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS, st.sampled_from([1.0, 600.0]), st.sampled_from([0.0, 0.5, 1.0, 3.0]))
+def test_move_sensors_equals_the_numpy_code(data, segments, area, vmax):
+    start, commands = pairs(data.draw)
+    world = world_with(segments, area, vmax)
+    world.sensors = start.copy()
+    with np.errstate(all='ignore'):
+        expected = _numpy_move_sensors(start, commands, area, vmax, segments) if commands.any() else start
+        world._move_sensors(commands)
+    assert same(world.sensors, expected)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS)
+def test_skirt_obstacles_equals_the_numpy_code(data, segments):
+    start, velocity = pairs(data.draw)
+    follow = np.array(data.draw(st.lists(st.sampled_from([0.0, -0.0, 1.0, -1.0]), min_size=len(start),
+                                         max_size=len(start))), dtype=float)
+    t = np.column_stack([np.arange(len(start)), start, velocity]).reshape(-1, 5)
+    t_numpy, follow_numpy = t.copy(), follow.copy()
+    world = world_with(segments)
+    world.target_follow = follow
+    with np.errstate(all='ignore'):
+        expected = _numpy_skirt_obstacles(t_numpy, follow_numpy, segments)
+        got = world._skirt_obstacles(t)
+    assert same(got, expected) and same(t, t_numpy) and same(world.target_follow, follow_numpy)
+
