@@ -17,6 +17,7 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
 from mtd_core import geometry, geometry_kernels
+from mtd_core.algorithms import REGISTRY, WorldInfo, parker, parker_kernels
 from mtd_core.scenario import load_scenario
 from mtd_core.world import World
 
@@ -238,4 +239,89 @@ def test_skirt_obstacles_equals_the_numpy_code(data, segments):
         expected = _numpy_skirt_obstacles(t_numpy, follow_numpy, segments)
         got = world._skirt_obstacles(t)
     assert same(got, expected) and same(t, t_numpy) and same(world.target_follow, follow_numpy)
+
+
+# --- Parker's forces (algorithms/parker.py) ----------------------------------------------
+
+def _numpy_repel(vec, dr):
+    d = np.hypot(vec[:, 0], vec[:, 1])
+    magnitude = np.interp(d, (0.0, *dr), (-1.0, -1.0, 0.0), right=0.0)
+    return (vec * (magnitude / np.maximum(d, 1e-12))[:, None]).sum(axis=0)
+
+
+def _numpy_attraction(pos, targets, peers, do, fov, w_shared):
+    vec = targets - pos
+    d = np.hypot(vec[:, 0], vec[:, 1])
+    weights = 1.0
+    if len(peers) and w_shared != 1.0:
+        weights = np.where(fov.contains(targets[:, None, :] - peers[None, :, :]).any(axis=1), w_shared, 1.0)
+    magnitude = np.interp(d, (0.0, *do), (-1.0, 0.0, 1.0, 1.0, 0.0), right=0.0) * weights
+    return (vec * (magnitude / np.maximum(d, 1e-12))[:, None]).sum(axis=0)
+
+
+def _numpy_sensor_force(pos, peers, dr):
+    return np.zeros(2) if not len(peers) else _numpy_repel(peers - pos, dr)
+
+
+def _numpy_obstacle_force(pos, obstacles, lo, hi, dr):
+    if not len(obstacles):
+        return np.zeros(2)
+    near = ((pos >= lo) & (pos <= hi)).all(axis=1)
+    if not near.any():
+        return np.zeros(2)
+    a = obstacles[near][None, :, 0:2]
+    ab = obstacles[near][None, :, 2:4] - a
+    length2 = np.maximum((ab ** 2).sum(axis=-1), 1e-300)
+    t = np.clip(((pos[None, None, :] - a) * ab).sum(axis=-1) / length2, 0.0, 1.0)
+    nearest = (a + t[..., None] * ab)[0]
+    return _numpy_repel(nearest - pos, dr)
+
+
+#: Distances and offsets around Parker's corners at a reach of 30 (do = 4, 8, 30, 48; dr = 12.5, 20).
+NEAR = st.one_of(st.sampled_from([0.0, -0.0, 4.0, -8.0, 12.5, 20.0, 30.0, 48.0, -48.0, 1e-13]),
+                 st.floats(-60.0, 60.0, allow_nan=False))
+OFFSETS = st.lists(st.tuples(NEAR, NEAR), max_size=12).map(lambda p: np.array(p, dtype=float).reshape(-1, 2))
+CORNERS = st.lists(st.one_of(st.sampled_from([0.0, 1.0, 4.0]), st.floats(0.0, 100.0)), min_size=4, max_size=4)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(CORNERS, st.lists(st.one_of(NEAR, st.floats(0.0, 200.0)), max_size=20))
+def test_force_profiles_equal_np_interp_even_with_equal_corners(corners, d):
+    do = sorted(corners)
+    d = np.abs(np.array(d, dtype=float))
+    d = np.concatenate([d, do])
+    assert same(parker.target_force(d, *do), np.interp(d, (0.0, *do), (-1.0, 0.0, 1.0, 1.0, 0.0), right=0.0))
+    assert same(parker.repulsive_force(d, *do[1:3]), np.interp(d, (0.0, *do[1:3]), (-1.0, -1.0, 0.0), right=0.0))
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.tuples(COORD, COORD), OFFSETS, OFFSETS, SEGMENTS, st.sampled_from([0.0, 0.25, 1.0]),
+       st.sampled_from(['square', 'circle']), st.sampled_from(['parker', 'local']))
+def test_parker_forces_equal_the_numpy_code(pos, targets, peers, obstacles, w_shared, shape, name):
+    pos = np.array(pos)
+    targets, peers = pos + targets, pos + peers
+    info = WorldInfo(area=600.0, fov=geometry.Fov(shape, 30.0), sensor_speed=3.0, target_speed=2.0,
+                     obstacles=obstacles, n_sensors=2, source_points=np.zeros((0, 2)), source_walls=(),
+                     emission_rate=0.025)
+    cls = REGISTRY[name]
+    agent = cls(0, info, {**cls.defaults, **({'w_shared': w_shared} if name == 'parker' else {})},
+                np.random.default_rng(0))
+    with np.errstate(all='ignore'):
+        attraction = _numpy_attraction(pos, targets, peers, agent.do, agent.fov, agent.w_shared)
+        sensor = _numpy_sensor_force(pos, peers, agent.dr)
+        obstacle = _numpy_obstacle_force(pos, agent.obstacles, *agent.obstacle_box, agent.dr)
+        assert same(agent.attraction(pos, targets, peers), attraction)
+        assert same(agent.sensor_force(pos, peers), sensor)
+        assert same(agent.obstacle_force(pos), obstacle)
+        rows = np.column_stack([np.arange(len(targets)), targets, np.zeros((len(targets), 2))]).reshape(-1, 5)
+        assert same(agent.attraction(pos, rows[:, 1:3], peers), attraction), 'a column view of the targets'
+
+
+@pytest.mark.parametrize('shape', ['square', 'circle'])
+def test_a_target_on_a_peers_fov_edge_is_shared(shape):
+    fov = geometry.Fov(shape, 30.0)
+    targets = np.array([[30.0, 0.0], [0.0, -30.0], [30.0, 30.0], [30.000000000000004, 0.0]])
+    got = parker_kernels.shared_weights(targets, np.zeros((1, 2)), shape == 'square', 30.0, 900.0, 0.25)
+    assert same(got, np.where(fov.contains(targets), 0.25, 1.0))
+    assert got.tolist() == [0.25, 0.25, 0.25 if shape == 'square' else 1.0, 1.0]
 

@@ -123,17 +123,6 @@ def point_segment_distance(points, segments):
     return np.linalg.norm(p - nearest, axis=-1)
 
 
-def nearest_points_on_segments(points, segments):
-    """(N, M, 2) nearest point of segment m to point n."""
-    points = np.asarray(points, dtype=float).reshape(-1, 2)
-    segments = as_segments(segments)
-    a = segments[None, :, 0:2]
-    ab = segments[None, :, 2:4] - a
-    length2 = np.maximum((ab ** 2).sum(axis=-1), 1e-300)
-    t = np.clip(((points[:, None, :] - a) * ab).sum(axis=-1) / length2, 0.0, 1.0)
-    return a + t[..., None] * ab
-
-
 def wall_midpoint(wall, area):
     """The middle of a wall of the square [0, area]^2: where a source stands."""
     half = area / 2.0

@@ -46,17 +46,22 @@ import numpy as np
 
 from .. import geometry
 from ..packets import PeerMessage
+from . import parker_kernels
 from .base import Algorithm, unit, was_blocked
+
+#: The profiles' corners: force at 0, do1, do2, do3, do4 (sensor-target) and at 0, dr1, dr2 (repulsive).
+TARGET_FORCES = np.array([-1.0, 0.0, 1.0, 1.0, 0.0])
+REPULSIVE_FORCES = np.array([-1.0, -1.0, 0.0])
 
 
 def target_force(d, do1, do2, do3, do4):
-    """Sensor-target force magnitude at distance(s) d (positive attracts)."""
-    return np.interp(d, (0.0, do1, do2, do3, do4), (-1.0, 0.0, 1.0, 1.0, 0.0), right=0.0)
+    """Sensor-target force magnitude at distances d (positive attracts)."""
+    return parker_kernels.profile(np.asarray(d, dtype=float), np.array([0.0, do1, do2, do3, do4]), TARGET_FORCES)
 
 
 def repulsive_force(d, dr1, dr2):
-    """Sensor-sensor and sensor-obstacle force magnitude at distance(s) d (negative repels)."""
-    return np.interp(d, (0.0, dr1, dr2), (-1.0, -1.0, 0.0), right=0.0)
+    """Sensor-sensor and sensor-obstacle force magnitude at distances d (negative repels)."""
+    return parker_kernels.profile(np.asarray(d, dtype=float), np.array([0.0, dr1, dr2]), REPULSIVE_FORCES)
 
 
 class Parker(Algorithm):
@@ -85,6 +90,8 @@ class Parker(Algorithm):
         reach = self.fov.reach
         self.do = tuple(params[k] * reach for k in ('do1', 'do2', 'do3', 'do4'))
         self.dr = (params['dr1'] * reach, params['dr2'] * reach)
+        self.target_corners = np.array([0.0, *self.do])
+        self.repulsive_corners = np.array([0.0, *self.dr])
         if self.weighted:
             self.w_target, self.w_sensor = params['w_target'], params['w_sensor']
             self.w_obstacle, self.w_shared = params['w_obstacle'], params['w_shared']
@@ -117,39 +124,28 @@ class Parker(Algorithm):
 
     def attraction(self, pos, targets, peers):
         """Sum of the sensor-target forces, each target weighted by `target_weights`."""
-        vec = targets - pos
-        d = np.hypot(vec[:, 0], vec[:, 1])
-        magnitude = target_force(d, *self.do) * self.target_weights(targets, peers)
-        return (vec * (magnitude / np.maximum(d, 1e-12))[:, None]).sum(axis=0)
+        return parker_kernels.force_sum(pos, targets, self.target_corners, TARGET_FORCES,
+                                        self.target_weights(targets, peers))
 
     def target_weights(self, targets, peers):
         """A-CMOMMT's per-target weight: `w_shared` for targets a peer's FOV probably covers."""
         if not len(peers) or self.w_shared == 1.0:
-            return 1.0
-        inside = self.fov.contains(targets[:, None, :] - peers[None, :, :])
-        return np.where(inside.any(axis=1), self.w_shared, 1.0)
+            return None
+        return parker_kernels.shared_weights(targets, peers, self.fov.shape == 'square', self.fov.reach,
+                                             self.fov.reach ** 2, self.w_shared)
 
     def sensor_force(self, pos, peers):
         """Sum of the sensor-sensor forces from the peers' last broadcast positions."""
-        if not len(peers):
-            return np.zeros(2)
-        return self._repel(peers - pos)
+        return parker_kernels.force_sum(pos, peers, self.repulsive_corners, REPULSIVE_FORCES, None)
 
     def obstacle_force(self, pos):
-        """Sum of the sensor-obstacle forces, from the nearest point of each segment (Fig. 2)."""
-        if not len(self.obstacles):
-            return np.zeros(2)
-        lo, hi = self.obstacle_box
-        near = ((pos >= lo) & (pos <= hi)).all(axis=1)
-        if not near.any():
-            return np.zeros(2)
-        nearest = geometry.nearest_points_on_segments(pos, self.obstacles[near])[0]
-        return self._repel(nearest - pos)
+        """Sum of the sensor-obstacle forces, from the nearest point of each segment (Fig. 2).
 
-    def _repel(self, vec):
-        d = np.hypot(vec[:, 0], vec[:, 1])
-        magnitude = repulsive_force(d, *self.dr)
-        return (vec * (magnitude / np.maximum(d, 1e-12))[:, None]).sum(axis=0)
+        Only the obstacles whose box out to dr2 holds the sensor can push at all.
+        """
+        lo, hi = self.obstacle_box
+        nearest = parker_kernels.nearest_points(pos, self.obstacles, lo, hi)
+        return parker_kernels.force_sum(pos, nearest, self.repulsive_corners, REPULSIVE_FORCES, None)
 
     def wander(self, pos):
         """Unit vector of the wander heading, renewed when blocked or at random."""
