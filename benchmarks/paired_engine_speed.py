@@ -1,12 +1,13 @@
-"""In-process seconds per run of this tree against another checkout's sources, in alternating (paired) runs.
+"""In-process CPU seconds per run of this tree against another checkout's sources, in alternating (paired) runs.
 
     git archive REV src | tar -x -C ../before        # or a worktree of REV
     .venv/bin/python benchmarks/paired_engine_speed.py --before ../before [--pairs 5] [--cases parker:standard:known]
 
 Each run is a fresh process with one tree's `mtd_core` on its path: a 5-step run to load (or compile) the
-kernels and build the per-scenario caches, then `engine.run_once` at the scenario's own length (600
-warm-up + 1000 steps, seed 1, run 0), timed alone (`engine_speed.time_runs`). The two trees take turns,
-before then after, so a busy host slows both alike; the ratio is after / before of the means.
+kernels and build the per-scenario caches, as `engine_speed.time_runs` does, then `engine.run_once` at
+the scenario's own length (600 warm-up + 1000 steps, seed 1, run 0), timed alone by its CPU time (one
+thread: on an idle host, its wall time; on a shared one, without the waits for a core). The two trees
+take turns, before then after, so a busy host slows both alike; the ratio is after / before of the means.
 """
 
 import argparse
@@ -16,13 +17,14 @@ import sys
 from pathlib import Path
 
 ONE_RUN = '''
-import sys
-sys.path.insert(0, sys.argv[4])
-from engine_speed import time_runs
+import sys, time
+from mtd_core import engine
 from mtd_core.scenario import load_scenario
 scenario = load_scenario(sys.argv[1])
-seconds, _ = time_runs(scenario, sys.argv[2], sys.argv[3], 1, scenario.steps, scenario.warmup)
-print(seconds)
+engine.run_once(scenario, sys.argv[2], sys.argv[3], seed=1, run=99, steps=5, warmup=0)
+start = time.process_time()
+engine.run_once(scenario, sys.argv[2], sys.argv[3], seed=1, run=0)
+print(time.process_time() - start)
 '''
 
 
@@ -31,8 +33,7 @@ def seconds(tree, config, case, algorithm):
     env = dict(os.environ)
     if tree is not None:
         env['PYTHONPATH'] = str(Path(tree) / 'src' / 'mtd_core')
-    here = str(Path(__file__).resolve().parent)
-    out = subprocess.run([sys.executable, '-c', ONE_RUN, config, case, algorithm, here], env=env, check=True,
+    out = subprocess.run([sys.executable, '-c', ONE_RUN, config, case, algorithm], env=env, check=True,
                          capture_output=True, text=True, timeout=1800).stdout
     return float(out.strip().splitlines()[-1])
 
@@ -46,7 +47,7 @@ def main():
     args = parser.parse_args()
     if not (Path(args.before) / 'src' / 'mtd_core' / 'mtd_core').is_dir():
         parser.error(f'{args.before} has no src/mtd_core/mtd_core')
-    print('| algorithm, config, case | before (s/run) | after (s/run) | after / before |\n|---|---|---|---|')
+    print('| algorithm, config, case | before (CPU s/run) | after (CPU s/run) | after / before |\n|---|---|---|---|')
     for item in args.cases:
         algorithm, config, case = item.split(':')
         before, after = [], []

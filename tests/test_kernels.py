@@ -17,7 +17,7 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
 from mtd_core import geometry, geometry_kernels
-from mtd_core.algorithms import REGISTRY, WorldInfo, parker, parker_kernels
+from mtd_core.algorithms import REGISTRY, WorldInfo, parker, parker_kernels, sj_regions
 from mtd_core.scenario import load_scenario
 from mtd_core.world import World
 
@@ -325,3 +325,34 @@ def test_a_target_on_a_peers_fov_edge_is_shared(shape):
     assert same(got, np.where(fov.contains(targets), 0.25, 1.0))
     assert got.tolist() == [0.25, 0.25, 0.25 if shape == 'square' else 1.0, 1.0]
 
+
+# --- SJ's region raster (algorithms/sj_regions.py) ----------------------------------------
+
+def _numpy_locate(regions, points):
+    p = np.asarray(points, dtype=float)
+    last = regions.raster.shape[0] - 1
+    if p.ndim == 1:
+        i = min(max(int(p[0] / regions.resolution), 0), last)
+        j = min(max(int(p[1] / regions.resolution), 0), last)
+        return int(regions.raster[j, i])
+    ij = (p.reshape(-1, 2) / regions.resolution).astype(np.intp)
+    np.minimum(ij, last, out=ij)
+    np.maximum(ij, 0, out=ij)
+    return regions.raster[ij[:, 1], ij[:, 0]]
+
+
+AREA_POINT = st.tuples(*[st.one_of(st.sampled_from([0.0, -0.0, 1.0, 299.0, 300.0, 599.0, 600.0, -5.0, 700.0]),
+                                   st.floats(-100.0, 700.0))] * 2)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.lists(AREA_POINT, max_size=20), st.sampled_from(['standard', 'obstacles8']))
+def test_locate_equals_the_numpy_code(points, config):
+    scenario = load_scenario(config)
+    regions = sj_regions.build_regions(scenario.area, scenario.obstacles, cells=3, min_width=30.0)
+    rows = np.array(points, dtype=float).reshape(-1, 2)
+    assert same(regions.locate(rows), _numpy_locate(regions, rows))
+    assert same(regions.locate(rows.T.copy().T), _numpy_locate(regions, rows)), 'a strided array'
+    for p in rows:
+        got = regions.locate(p)
+        assert type(got) is int and got == _numpy_locate(regions, p)

@@ -27,6 +27,7 @@ import shapely
 from shapely.geometry import LineString, MultiLineString
 
 from .. import geometry
+from ..jit import njit
 from .base import unit
 
 _CACHE = {}
@@ -50,17 +51,11 @@ class RegionMap:
         return len(self.polygons)
 
     def locate(self, points):
-        """Region index of each point (vectorised); an int for a single point."""
+        """Region index of each point, by the raster pixel it falls in (clamped to the raster); an int for one point."""
         p = np.asarray(points, dtype=float)
-        last = self.raster.shape[0] - 1
         if p.ndim == 1:
-            i = min(max(int(p[0] / self.resolution), 0), last)
-            j = min(max(int(p[1] / self.resolution), 0), last)
-            return int(self.raster[j, i])
-        ij = (p.reshape(-1, 2) / self.resolution).astype(np.intp)
-        np.minimum(ij, last, out=ij)
-        np.maximum(ij, 0, out=ij)
-        return self.raster[ij[:, 1], ij[:, 0]]
+            return _locate_point(p[0], p[1], self.raster, self.resolution)
+        return _locate_rows(p.reshape(-1, 2), self.raster, self.resolution)
 
 
 def build_regions(area, obstacles, cells=3, min_width=0.0, pixels=600):
@@ -236,3 +231,23 @@ def _rasterize(polygons, area, pixels):
         distances = np.array([shapely.distance(poly, points) for poly in polygons])
         raster[missing[:, 0], missing[:, 1]] = distances.argmin(axis=0)
     return raster
+
+
+# --------------------------------------------------------------------------
+# Compiled kernels of `RegionMap.locate` (numba: one loop instead of five numpy calls; the same integers)
+
+
+@njit
+def _locate_point(x, y, raster, resolution):
+    last = raster.shape[0] - 1
+    i = min(max(int(x / resolution), 0), last)
+    j = min(max(int(y / resolution), 0), last)
+    return raster[j, i]
+
+
+@njit
+def _locate_rows(points, raster, resolution):
+    out = np.empty(points.shape[0], dtype=raster.dtype)
+    for k in range(points.shape[0]):
+        out[k] = _locate_point(points[k, 0], points[k, 1], raster, resolution)
+    return out
