@@ -114,16 +114,22 @@ def direction(segment):
 
 
 @njit
+def step(start, velocity, new, i, segments):
+    """Point i's straight step, written to new[i]; the first segment it meets, -1 if none."""
+    new[i, 0], new[i, 1] = start[i, 0] + velocity[i, 0], start[i, 1] + velocity[i, 1]
+    return first_cross(start[i, 0], start[i, 1], new[i, 0], new[i, 1], segments)
+
+
+@njit
 def bounce(start, velocity, segments):
     """`geometry.bounce_step`: the new positions; a point whose step meets a segment stays and its velocity
     (updated in place) is mirrored about the first such segment."""
     new = np.empty_like(start)
     for i in range(start.shape[0]):
-        x, y = start[i, 0], start[i, 1]
-        vx, vy = velocity[i, 0], velocity[i, 1]
-        new[i, 0], new[i, 1] = x + vx, y + vy
-        m = first_cross(x, y, new[i, 0], new[i, 1], segments)
+        m = step(start, velocity, new, i, segments)
         if m >= 0:
+            x, y = start[i, 0], start[i, 1]
+            vx, vy = velocity[i, 0], velocity[i, 1]
             dx, dy = direction(segments[m])
             twice = 2.0 * dot(vx, vy, dx, dy)
             velocity[i, 0], velocity[i, 1] = twice * dx - vx, twice * dy - vy
@@ -159,13 +165,12 @@ def skirt(start, velocity, follow, segments):
     direction along the obstacle, 0 when free) are updated in place."""
     new = np.empty_like(start)
     for i in range(start.shape[0]):
-        x, y = start[i, 0], start[i, 1]
-        vx, vy = velocity[i, 0], velocity[i, 1]
-        new[i, 0], new[i, 1] = x + vx, y + vy
-        m = first_cross(x, y, new[i, 0], new[i, 1], segments)
+        m = step(start, velocity, new, i, segments)
         if m < 0:
             follow[i] = 0.0
             continue
+        x, y = start[i, 0], start[i, 1]
+        vx, vy = velocity[i, 0], velocity[i, 1]
         dx, dy = direction(segments[m])
         sign = follow[i]
         if sign == 0:
