@@ -249,14 +249,3 @@ def test_beats_the_random_baseline_in_the_known_case():
 @given(hnp.arrays(np.float64, st.integers(0, 700), elements=st.floats(-1e6, 1e6, allow_nan=False)))
 def test_pairwise_sum_is_numpys_sum_to_the_bit(values):
     assert P.pairwise_sum(values, 0, len(values)) == values.sum()
-
-
-COORD = st.sampled_from([0.0, 1.0, 2.0, 5.0, -3.0]) | st.floats(-50, 50, allow_nan=False)
-
-
-@given(st.lists(st.tuples(COORD, COORD, COORD, COORD), min_size=1, max_size=6), COORD, COORD, COORD, COORD)
-def test_crosses_any_is_segments_cross(segments, px, py, qx, qy):
-    """Touching, collinear and zero-length segments included: the one-segment kernel answers as the numpy test."""
-    seg = np.array(segments, dtype=float)
-    expected = geometry.segments_cross(np.array([px, py]), np.array([qx, qy]), seg).any()
-    assert P.crosses_any(px, py, qx, qy, seg) == expected

@@ -17,6 +17,7 @@ import functools
 import numpy as np
 
 from .. import geometry
+from ..geometry_kernels import first_cross
 from ..jit import njit
 
 
@@ -200,24 +201,6 @@ class Planner:
 # --------------------------------------------------------------------------
 
 @njit
-def crosses_any(px, py, qx, qy, segments):
-    """Does segment pq meet any of segments (M, 4): geometry.segments_cross's test, one segment at a time."""
-    ux, uy = qx - px, qy - py
-    for m in range(segments.shape[0]):
-        ax, ay, bx, by = segments[m, 0], segments[m, 1], segments[m, 2], segments[m, 3]
-        if (min(px, qx) <= max(ax, bx) and min(ax, bx) <= max(px, qx)
-                and min(py, qy) <= max(ay, by) and min(ay, by) <= max(py, qy)):
-            ex, ey = bx - ax, by - ay
-            d1 = ex * (py - ay) - ey * (px - ax)
-            d2 = ex * (qy - ay) - ey * (qx - ax)
-            d3 = ux * (ay - py) - uy * (ax - px)
-            d4 = ux * (by - py) - uy * (bx - px)
-            if d1 * d2 <= 0 and d3 * d4 <= 0:
-                return True
-    return False
-
-
-@njit
 def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, inside):
     """(T, n): the summed weight of the predicted targets path (T, N, 2) each window node sees.
 
@@ -250,7 +233,7 @@ def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, 
                 for h in range(len(hidden)):
                     node = hidden[h]
                     if (reach[t, h] and abs(x - xs[node // w]) <= half and abs(y - ys[node % w]) <= half
-                            and crosses_any(node_xy[node, 0], node_xy[node, 1], x, y, segments)):
+                            and first_cross(node_xy[node, 0], node_xy[node, 1], x, y, segments) >= 0):
                         counts[t, node] -= wt
     for k in range(w * w):
         if not inside[k]:
@@ -275,7 +258,7 @@ def straight_paths(targets, horizon, segments, near_obstacle, density_cell):
         i = min(max(int(np.floor(x / density_cell)), 0), nx - 1)
         j = min(max(int(np.floor(y / density_cell)), 0), ny - 1)
         if near_obstacle[i, j] and segments.shape[0]:
-            bounces[k] = crosses_any(x, y, path[horizon - 1, k, 0], path[horizon - 1, k, 1], segments)
+            bounces[k] = first_cross(x, y, path[horizon - 1, k, 0], path[horizon - 1, k, 1], segments) >= 0
     return path, bounces
 
 
