@@ -8,6 +8,15 @@ With several --agents-per-process values, each algorithm runs once per value
 (K agent nodes to a process, `mtd launch --agents-per-process K`). With
 --pingpong-each, every launch is put between two ping-pongs and its ratio is to
 their mean: on a host whose speed drifts, the ping-pong of the same minute.
+
+    .venv/bin/python benchmarks/distributed_speed.py --floor 4 [--steps 1200 --short 200] [--algorithms parker]
+
+With --floor P, each algorithm instead runs P alternating pairs of its
+same-traffic floor (`pingpong.floor_rate`: mtd's own deliveries with the
+algorithm's message sizes and nothing else, the steps after the first
+`--short`) and its launch, timed as the difference of a `--steps` and a
+`--short` launch (their lockstep wall times: start-up, the first steps and
+the wind-down cancel), and prints each pair's ratio and their mean.
 """
 
 import argparse
@@ -19,7 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from pingpong import bare_rate  # noqa: E402
+from pingpong import bare_rate, floor_rate  # noqa: E402
 
 from mtd_bringup.launch import degraded_lines, launch_run  # noqa: E402
 from mtd_core.scenario import load_scenario, resolve_path  # noqa: E402
@@ -63,6 +72,32 @@ def measure(algorithm, case, steps, warmup, bag, agents_per_process=1):
     return rate, sum(agents) / len(agents), peak.get('world', 0), peak.get('evaluator', 0), bag_size
 
 
+def launch_wall(algorithm, case, steps, warmup):
+    """The lockstep wall seconds (the end event's `wall_s`) of one whole launch at one agent a process."""
+    summary = launch_run(load_scenario('standard'), str(resolve_path('standard').resolve()), case, algorithm, 1, 0,
+                         steps, warmup, None)
+    if degraded_lines(summary):
+        raise SystemExit(f'{algorithm}: the run was not whole, no figure: ' + '; '.join(degraded_lines(summary)[:3]))
+    return next(e for e in summary['events'] if e.get('event') == 'end')['wall_s']
+
+
+def against_floor(algorithms, pairs, long, short, warmup):
+    """Launch steps/s over the same-traffic floor's, in `pairs` alternating pairs per algorithm."""
+    print(f'{"algorithm":<9} {"pair":>4} {"floor":>7} {"launch":>7} {"ratio":>6}   (steps/s; launch = '
+          f'({long} - {short}) steps over the difference of the two launches lockstep wall times)', flush=True)
+    for algorithm in algorithms:
+        case = 'unknown' if algorithm == 'sj' else 'known'
+        ratios = []
+        for pair in range(pairs):
+            floor = floor_rate(algorithm, 5, long, short)
+            rate = (long - short) / (launch_wall(algorithm, case, long, warmup)
+                                     - launch_wall(algorithm, case, short, warmup))
+            ratios.append(rate / floor)
+            print(f'{algorithm:<9} {pair + 1:>4} {floor:7.1f} {rate:7.1f} {rate / floor:6.3f}', flush=True)
+        print(f'{algorithm:<9} mean ratio {sum(ratios) / len(ratios):.3f} '
+              f'(min {min(ratios):.3f}, max {max(ratios):.3f})', flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--steps', type=int, default=1000)
@@ -71,7 +106,14 @@ def main():
     parser.add_argument('--algorithms', nargs='+', default=['krishna', 'parker', 'sj'])
     parser.add_argument('--agents-per-process', type=int, nargs='+', default=[1], metavar='K')
     parser.add_argument('--pingpong-each', action='store_true', help='a ping-pong before and after every launch')
+    parser.add_argument('--floor', type=int, metavar='PAIRS', help='launch against its same-traffic floor, in pairs')
+    parser.add_argument('--short', type=int, default=200, help='with --floor: the short launch, in steps')
     args = parser.parse_args()
+    if args.floor is not None:
+        if args.floor < 1 or not 0 < args.short < args.steps:
+            parser.error('--floor needs at least 1 pair and 0 < --short < --steps')
+        against_floor(args.algorithms, args.floor, args.steps, args.short, args.warmup)
+        return
     bare = bare_rate(5, 3000)
     print(f'bare 5-agent lockstep ping-pong (std_msgs/UInt64, reliable): {bare:.0f} ticks/s')
     print(f'{"algorithm":<9} {"case":<8} {"K":>2} {"bag":<4} {"steps/s":>8} {"ping-pong":>9} {"ratio":>6} '
