@@ -87,13 +87,12 @@ def _tag(key, topic, sender, payload):
 
     Fast DDS pads a serialized payload to 4 bytes on some paths and not on
     others, without saying so in the encapsulation header; the tag covers
-    the padded form, so a message verifies either way.
+    the padded form, so a message verifies either way. One-shot
+    `hmac.digest` (OpenSSL's), not an `hmac.new` object: a few hundred a
+    step, at about half the cost each.
     """
-    mac = hmac.new(key, digestmod=hashlib.sha256)
-    mac.update(topic.encode() + b'\0' + sender.encode() + b'\0')
-    mac.update(payload)
-    mac.update(b'\0' * (-len(payload) % 4))
-    return mac.hexdigest()[:2 * TAG_BYTES]
+    message = b''.join((topic.encode(), b'\0', sender.encode(), b'\0', payload, b'\0' * (-len(payload) % 4)))
+    return hmac.digest(key, message, hashlib.sha256).hex()[:2 * TAG_BYTES]
 
 
 def _string_at(data, at):
