@@ -14,6 +14,7 @@ on bit-identical numbers.
 """
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -65,31 +66,34 @@ def encode_rows(msg):
 
 
 def check_kinds(kinds):
-    """(is_target, is_plan) of a peer message's row kinds: its sender row first, then targets and plan points."""
-    if len(kinds) == 0 or kinds[0] != KIND_SELF:
+    """Check a peer message's row kinds (a list): its sender row first, then targets and plan points."""
+    if not kinds or kinds[0] != KIND_SELF:
         raise ValueError('peer message does not start with its sender row')
-    is_target = kinds == KIND_TARGET
-    is_plan = kinds == KIND_PLAN
-    if not (is_target[1:] | is_plan[1:]).all():
+    if not set(kinds[1:]) <= _PEER_KINDS:
         raise ValueError('peer message has rows of unknown kind')
-    return is_target, is_plan
+
+
+_PEER_KINDS = {KIND_TARGET, KIND_PLAN}
 
 
 def decode_rows(rows, step):
-    """Inverse of `encode_rows`; raises ValueError on a malformed message."""
+    """Inverse of `encode_rows`; raises ValueError on a malformed message.
+
+    The rows are read as Python tuples (`tolist`): a peer message holds a
+    few rows, and per-row numpy masks cost more than the rows themselves.
+    """
     rows = np.asarray(rows)
     if rows.dtype != ROW_DTYPE:
         raise ValueError('peer message rows have the wrong layout')
-    ints, floats = _columns(np.ascontiguousarray(rows))
-    is_target, is_plan = check_kinds(ints[:, 0])
-    if not np.isfinite(floats[:, 1:5]).all():
+    items = rows.tolist()
+    check_kinds([row[0] for row in items])
+    if not all(map(math.isfinite, [v for row in items for v in row[2:]])):
         raise ValueError('peer message has non-finite numbers')
-    targets = floats[is_target].copy()
-    targets[:, 0] = ints[is_target, 1]
-    return PeerMessage(
-        sensor_id=int(ints[0, 1]), step=int(step),
-        position=(float(floats[0, 1]), float(floats[0, 2])), goal=(float(floats[0, 3]), float(floats[0, 4])),
-        targets=targets, plan=floats[is_plan, 1:3].copy())
+    _, sensor_id, x, y, goal_x, goal_y = items[0]
+    targets = np.fromiter([v for row in items if row[0] == KIND_TARGET for v in row[1:]], float).reshape(-1, 5)
+    plan = np.fromiter([v for row in items if row[0] == KIND_PLAN for v in row[2:4]], float).reshape(-1, 2)
+    return PeerMessage(sensor_id=sensor_id, step=int(step), position=(x, y), goal=(goal_x, goal_y),
+                       targets=targets, plan=plan)
 
 
 def _align(offset, size):

@@ -20,7 +20,6 @@ from mtd_core.packets import (
     FRAME_ID,
     KIND_COMMAND,
     KIND_LIVE,
-    KIND_PLAN,
     KIND_SEEN,
     KIND_SELF,
     KIND_TARGET,
@@ -139,27 +138,28 @@ def decode_targets(data):
 
 def observation_cloud(step, sensor_id, position, targets, live_peers):
     """What sensor `sensor_id` gets at `step`: its pose, what it sees, whom to wait for."""
-    rows = np.zeros(1 + len(targets) + len(live_peers), dtype=ROW_DTYPE)
-    rows[0] = (KIND_SELF, sensor_id, position[0], position[1], 0.0, 0.0)
-    _fill_targets(rows[1:1 + len(targets)], targets)
-    live = rows[1 + len(targets):]
-    live['kind'] = KIND_LIVE
-    live['id'] = list(live_peers)
-    return _cloud_bytes(rows, step)
+    rows = [(KIND_SELF, sensor_id, position[0], position[1], 0.0, 0.0)]
+    rows += [(KIND_TARGET, int(t[0]), t[1], t[2], t[3], t[4]) for t in np.asarray(targets).tolist()]
+    rows += [(KIND_LIVE, j, 0.0, 0.0, 0.0, 0.0) for j in live_peers]
+    return _cloud_bytes(np.array(rows, dtype=ROW_DTYPE), step)
 
 
 def decode_observation(data):
     """(step, sensor_id, position, targets, live_peers) of an observation cloud."""
     step, rows = cloud_rows(data)
-    kinds = rows['kind']
-    if len(rows) == 0 or kinds[0] != KIND_SELF or (kinds[1:] == KIND_SELF).any():
+    items = rows.tolist()
+    kinds = [row[0] for row in items]
+    if not kinds or kinds[0] != KIND_SELF or KIND_SELF in kinds[1:]:
         raise MessageError('observation must start with exactly one sensor row')
-    live_rows = kinds == KIND_LIVE
-    if not (live_rows[1:] | (kinds[1:] == KIND_TARGET)).all():
+    if not set(kinds[1:]) <= _OBSERVATION_KINDS:
         raise MessageError('observation holds rows of unknown kind')
-    position = _values(rows[:1])[0, :2].copy()
-    live = tuple(rows['id'][live_rows].tolist())
-    return step, int(rows['id'][0]), position, _targets_of(rows), live
+    _, sensor_id, x, y, _, _ = items[0]
+    targets = np.fromiter([v for row in items if row[0] == KIND_TARGET for v in row[1:]], float).reshape(-1, 5)
+    live = tuple(row[1] for row in items if row[0] == KIND_LIVE)
+    return step, sensor_id, np.array((x, y)), targets, live
+
+
+_OBSERVATION_KINDS = {KIND_TARGET, KIND_LIVE}
 
 
 def peer_cloud(message):
@@ -181,7 +181,7 @@ def peer_sender(data):
     """
     step, rows = cloud_rows(data)
     try:
-        check_kinds(rows['kind'])
+        check_kinds(rows['kind'].tolist())
     except ValueError as exc:
         raise MessageError(str(exc)) from None
     return step, int(rows['id'][0])
@@ -199,72 +199,64 @@ def step_record(snapshot, commands, answered_last):
     observations and commands of the step (`record_messages`) instead of
     hearing 2 S messages.
     """
-    seen_rows = [np.flatnonzero(row) for row in snapshot.seen]
-    n_targets, n_sensors = len(snapshot.targets), len(snapshot.sensors)
-    rows = np.zeros(n_targets + n_sensors + sum(map(len, seen_rows)) + len(commands) + len(answered_last),
-                    dtype=ROW_DTYPE)
-    _fill_targets(rows[:n_targets], snapshot.targets)
-    at = n_targets
-    for i, (position, seen) in enumerate(zip(snapshot.sensors, seen_rows)):
-        rows[at] = (KIND_SELF, i, position[0], position[1], 0.0, 0.0)
-        block = rows[at + 1:at + 1 + len(seen)]
-        block['kind'] = KIND_SEEN
-        block['id'] = snapshot.targets[seen, 0]
-        at += 1 + len(seen)
-    for i in sorted(commands):
-        rows[at] = (KIND_COMMAND, i, commands[i][0], commands[i][1], 0.0, 0.0)
-        at += 1
-    live = rows[at:]
-    live['kind'] = KIND_LIVE
-    live['id'] = list(answered_last)
-    return _cloud_bytes(rows, snapshot.step)
+    targets = [(KIND_TARGET, int(t[0]), t[1], t[2], t[3], t[4]) for t in snapshot.targets.tolist()]
+    rows = list(targets)
+    for i, (position, seen) in enumerate(zip(snapshot.sensors.tolist(), snapshot.seen.tolist())):
+        rows.append((KIND_SELF, i, position[0], position[1], 0.0, 0.0))
+        rows += [(KIND_SEEN, target[1], 0.0, 0.0, 0.0, 0.0) for target, saw in zip(targets, seen) if saw]
+    rows += [(KIND_COMMAND, i, float(commands[i][0]), float(commands[i][1]), 0.0, 0.0) for i in sorted(commands)]
+    rows += [(KIND_LIVE, j, 0.0, 0.0, 0.0, 0.0) for j in answered_last]
+    return _cloud_bytes(np.array(rows, dtype=ROW_DTYPE), snapshot.step)
 
 
-#: The place of each row kind in a step record (-1: no record row), indexed by kind.
-_RECORD_ORDER = np.full(max(KIND_SELF, KIND_TARGET, KIND_PLAN, KIND_LIVE, KIND_SEEN, KIND_COMMAND) + 1, -1)
-_RECORD_ORDER[[KIND_TARGET, KIND_SELF, KIND_SEEN, KIND_COMMAND, KIND_LIVE]] = 0, 1, 1, 2, 3
+#: The place of each row kind in a step record, in the order its rows must come.
+_RECORD_PLACE = {KIND_TARGET: 0, KIND_SELF: 1, KIND_SEEN: 1, KIND_COMMAND: 2, KIND_LIVE: 3}
 
 
 def decode_step_record(data, n_sensors):
-    """(Snapshot, commands {sensor: (dx, dy)}, answered_last) of step record bytes, checked row by row."""
+    """(Snapshot, commands {sensor: (dx, dy)}, answered_last) of step record bytes, checked row by row.
+
+    Read as Python tuples (`tolist`): a record holds a few dozen rows, fewer
+    than the numpy calls that checking them as arrays took.
+    """
     step, rows = cloud_rows(data)
-    kinds = rows['kind']
-    known = (kinds >= 0) & (kinds < len(_RECORD_ORDER))
-    order = np.where(known, _RECORD_ORDER[np.where(known, kinds, 0)], -1)
-    if (order < 0).any() or (order[1:] < order[:-1]).any():
+    items = rows.tolist()
+    places = [_RECORD_PLACE.get(row[0], -1) for row in items]
+    if -1 in places or any(b < a for a, b in zip(places, places[1:])):
         raise MessageError('step record rows are not targets, sensors with what they saw, commands, live peers')
-    ids = rows['id']
-    is_target = kinds == KIND_TARGET
-    truth_ids = ids[is_target]
-    targets = _targets_of(rows)
-    by_id = np.argsort(truth_ids, kind='stable')
-    sorted_ids = truth_ids[by_id]
-    if (sorted_ids[1:] == sorted_ids[:-1]).any():
+    n_targets = places.count(0)
+    truth = items[:n_targets]
+    index_of = {row[1]: k for k, row in enumerate(truth)}
+    if len(index_of) != n_targets:
         raise MessageError('step record names a target twice')
-    selves = np.flatnonzero(kinds == KIND_SELF)
-    if len(selves) != n_sensors or (ids[selves] != np.arange(n_sensors)).any():
+    selves = [k for k, row in enumerate(items) if row[0] == KIND_SELF]
+    if len(selves) != n_sensors or [items[k][1] for k in selves] != list(range(n_sensors)):
         raise MessageError(f'step record must hold sensors 0..{n_sensors - 1} in order')
-    if n_sensors and selves[0] != len(truth_ids):
+    if n_sensors and selves[0] != n_targets:
         raise MessageError('step record has what a sensor saw before the sensor')
-    seen_at = np.flatnonzero(kinds == KIND_SEEN)
-    seen_ids = ids[seen_at]
-    found = np.minimum(np.searchsorted(sorted_ids, seen_ids), max(len(sorted_ids) - 1, 0))
-    where = by_id[found] if len(sorted_ids) else np.zeros(0, dtype=int)
-    sensor_of = np.searchsorted(selves, seen_at) - 1          # the SELF row each SEEN row follows
-    same_sensor = sensor_of[1:] == sensor_of[:-1]
-    if len(seen_ids) and (not len(sorted_ids) or (sorted_ids[found] != seen_ids).any()
-                          or (same_sensor & (where[1:] <= where[:-1])).any()):
-        raise MessageError('step record: a sensor sees targets not in the ground truth, or out of order')
-    seen = np.zeros((n_sensors, len(targets)), dtype=bool)
-    seen[sensor_of, where] = True
-    sensors = _values(rows[selves])[:, :2].copy()
-    is_command = kinds == KIND_COMMAND
-    command_ids = ids[is_command].tolist()
-    live = tuple(ids[kinds == KIND_LIVE].tolist())
+    seen_sensor, seen_target = [], []
+    sensor, last = -1, -1
+    for kind, target_id, *_ in items[n_targets:]:
+        if kind == KIND_SELF:
+            sensor, last = sensor + 1, -1
+        elif kind == KIND_SEEN:
+            where = index_of.get(target_id)
+            if sensor < 0 or where is None or where <= last:
+                raise MessageError('step record: a sensor sees targets not in the ground truth, or out of order')
+            last = where
+            seen_sensor.append(sensor)
+            seen_target.append(where)
+    seen = np.zeros((n_sensors, n_targets), dtype=bool)
+    seen[seen_sensor, seen_target] = True
+    targets = np.fromiter([v for row in truth for v in row[1:]], float).reshape(-1, 5)
+    sensors = np.fromiter([v for k in selves for v in items[k][2:4]], float).reshape(-1, 2)
+    command_rows = [row for row in items if row[0] == KIND_COMMAND]
+    command_ids = [row[1] for row in command_rows]
+    live = tuple(row[1] for row in items if row[0] == KIND_LIVE)
     if any(not 0 <= i < n_sensors for i in command_ids + list(live)) or len(set(command_ids)) != len(command_ids) \
             or len(set(live)) != len(live):
         raise MessageError('step record names a sensor twice or one the run does not have')
-    displacements = _values(rows[is_command])[:, :2].copy()
+    displacements = np.fromiter([v for row in command_rows for v in row[2:4]], float).reshape(-1, 2)
     commands = dict(zip(command_ids, displacements))
     return Snapshot(step, sensors, targets, seen), commands, live
 
@@ -301,8 +293,8 @@ def observation_messages(snapshot, answered_last):
 def observation_sizes(snapshot, answered_last):
     """(topic, len(bytes)) of each observation `observation_messages` builds, from the row counts alone."""
     answered = set(answered_last)
-    return [(topics.observation_topic(i), cdr.cloud_size(1 + int(seen.sum()) + len(answered - {i})))
-            for i, seen in enumerate(snapshot.seen)]
+    return [(topics.observation_topic(i), cdr.cloud_size(1 + seen + len(answered) - (i in answered)))
+            for i, seen in enumerate(snapshot.seen.sum(axis=1).tolist())]
 
 
 #: What the world publishes at a step besides the observations, for viewers and the bag.
