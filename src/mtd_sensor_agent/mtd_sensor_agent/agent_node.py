@@ -203,14 +203,20 @@ class SensorAgent(Node):
         self.try_decide()
 
     def on_peer(self, data):
-        got = self.read_peer(data)
+        got = self.read_peer(data, own=self.name)
         if got is not None:
             self.take_peer(*got)
 
-    def read_peer(self, data):
-        """(sender, message) of a sealed peer message whose sender speaks for itself; None (counted) otherwise."""
+    def read_peer(self, data, own=None):
+        """(sender, message) of a sealed peer message whose sender speaks for itself; None (counted) otherwise.
+
+        A message sealed by `own` (the agent's own, back from the topic) is
+        verified and then left undecoded: `take_peer` would drop it anyway.
+        """
         try:
             sender, inner = self.open(data, topics.PEERS, sender=None)
+            if sender == own:
+                return None
             message = convert.decode_peer(inner)
         except auth.SealError:
             return None
