@@ -77,15 +77,16 @@ _PEER_KINDS = {KIND_TARGET, KIND_PLAN}
 
 
 def decode_rows(rows, step):
-    """Inverse of `encode_rows`; raises ValueError on a malformed message.
-
-    The rows are read as Python tuples (`tolist`): a peer message holds a
-    few rows, and per-row numpy masks cost more than the rows themselves.
-    """
+    """Inverse of `encode_rows`; raises ValueError on a malformed message."""
     rows = np.asarray(rows)
     if rows.dtype != ROW_DTYPE:
         raise ValueError('peer message rows have the wrong layout')
-    items = rows.tolist()
+    return decode_items(rows.tolist(), step)
+
+
+def decode_items(items, step):
+    """`decode_rows` of the rows as Python tuples (`rows.tolist()`): a peer message holds a few rows, and per-row
+    numpy masks cost more than the rows themselves."""
     check_kinds([row[0] for row in items])
     if not all(map(math.isfinite, [v for row in items for v in row[2:]])):
         raise ValueError('peer message has non-finite numbers')

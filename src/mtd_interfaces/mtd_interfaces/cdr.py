@@ -125,9 +125,8 @@ def encode_cloud(rows, sec, nanosec):
                      _SIZES.pack(ROW_DTYPE.itemsize, size, size), rows.tobytes(), b'\x01'))
 
 
-def decode_cloud(data):
-    """(sec, nanosec, rows) of PointCloud2 bytes in the row layout, or None if the layout differs."""
-    data = bytes(data)
+def _cloud_span(data):
+    """(sec, nanosec, width, where the rows start) of PointCloud2 bytes in the row layout, or None if it differs."""
     if len(data) < len(_CLOUD0) or data[:4] != _HEAD or data[12:24] != _FRAME or not _same_fields(data):
         return None
     (width,) = _U32.unpack_from(data, 24)
@@ -139,8 +138,40 @@ def decode_cloud(data):
             or not 0 <= padding < 4 or data[len(data) - padding:] != bytes(padding):
         return None
     sec, nanosec = _STAMP.unpack_from(data, 4)
-    rows = np.frombuffer(data, dtype=ROW_DTYPE, count=width, offset=_SIZES_AT + 12)
-    return sec, nanosec, rows
+    return sec, nanosec, width, _SIZES_AT + 12
+
+
+def decode_cloud(data):
+    """(sec, nanosec, rows) of PointCloud2 bytes in the row layout, or None if the layout differs."""
+    data = bytes(data)
+    span = _cloud_span(data)
+    if span is None:
+        return None
+    sec, nanosec, width, start = span
+    return sec, nanosec, np.frombuffer(data, dtype=ROW_DTYPE, count=width, offset=start)
+
+
+def decode_cloud_items(data):
+    """(sec, nanosec, rows as (kind, id, x, y, vx, vy) tuples, their x, y, vx, vy as an (n, 4) view), or None.
+
+    The tuples are what `rows.tolist()` of `decode_cloud` gives, read
+    straight from the bytes: a lockstep message holds a few dozen rows,
+    and Python reads that many faster than numpy builds and walks them.
+    """
+    data = bytes(data)
+    span = _cloud_span(data)
+    if span is None:
+        return None
+    sec, nanosec, width, start = span
+    items = list(_ROW.iter_unpack(memoryview(data)[start:start + width * _ROW.size]))
+    values = np.ndarray((width, 4), '<f8', buffer=data, offset=start + 8, strides=(_ROW.size, 8)) if width else _NO_VALUES
+    return sec, nanosec, items, values
+
+
+_ROW = struct.Struct('<ii4d')
+_NO_VALUES = np.zeros((0, 4))
+if ROW_DTYPE.itemsize != _ROW.size or [ROW_DTYPE.fields[n][1] for n in ROW_DTYPE.names] != [0, 4, 8, 16, 24, 32]:
+    raise ImportError('mtd_interfaces.cdr: the row layout is not (int32 kind, int32 id, 4 float64)')
 
 
 def slow_cloud(data):

@@ -26,7 +26,7 @@ from mtd_core.packets import (
     ROW_DTYPE,
     ROW_FIELDS,
     check_kinds,
-    decode_rows,
+    decode_items,
     encode_rows,
 )
 from mtd_core.world import Snapshot
@@ -66,6 +66,25 @@ def cloud_rows(data):
     if not np.isfinite(_values(rows)).all():
         raise MessageError('point cloud holds non-finite numbers')
     return step, rows
+
+
+def cloud_items(data):
+    """(step, rows as (kind, id, x, y, vx, vy) tuples) of serialized PointCloud2 bytes in the mtd row layout.
+
+    What `cloud_rows` checks, and its rows as `tolist` gives them, for the
+    decoders that walk a message's rows in Python.
+    """
+    fast = cdr.decode_cloud_items(data)
+    if fast is None:
+        step, rows = cloud_rows(data)
+        return step, rows.tolist()
+    sec, nanosec, items, values = fast
+    step = step_of(_Stamp(sec, nanosec))
+    if step is None:
+        raise MessageError(f'stamp {sec}.{nanosec:09d} is not on a world step')
+    if not np.isfinite(values).all():
+        raise MessageError('point cloud holds non-finite numbers')
+    return step, items
 
 
 def _values(rows):
@@ -146,8 +165,7 @@ def observation_cloud(step, sensor_id, position, targets, live_peers):
 
 def decode_observation(data):
     """(step, sensor_id, position, targets, live_peers) of an observation cloud."""
-    step, rows = cloud_rows(data)
-    items = rows.tolist()
+    step, items = cloud_items(data)
     kinds = [row[0] for row in items]
     if not kinds or kinds[0] != KIND_SELF or KIND_SELF in kinds[1:]:
         raise MessageError('observation must start with exactly one sensor row')
@@ -167,9 +185,9 @@ def peer_cloud(message):
 
 
 def decode_peer(data):
-    step, rows = cloud_rows(data)
+    step, items = cloud_items(data)
     try:
-        return decode_rows(rows, step)
+        return decode_items(items, step)
     except ValueError as exc:
         raise MessageError(str(exc)) from None
 
@@ -179,12 +197,12 @@ def peer_sender(data):
 
     What the evaluator needs of a peer message it meters and records as sent.
     """
-    step, rows = cloud_rows(data)
+    step, items = cloud_items(data)
     try:
-        check_kinds(rows['kind'].tolist())
+        check_kinds([row[0] for row in items])
     except ValueError as exc:
         raise MessageError(str(exc)) from None
-    return step, int(rows['id'][0])
+    return step, items[0][1]
 
 
 def step_record(snapshot, commands, answered_last):
@@ -219,8 +237,7 @@ def decode_step_record(data, n_sensors):
     Read as Python tuples (`tolist`): a record holds a few dozen rows, fewer
     than the numpy calls that checking them as arrays took.
     """
-    step, rows = cloud_rows(data)
-    items = rows.tolist()
+    step, items = cloud_items(data)
     places = [_RECORD_PLACE.get(row[0], -1) for row in items]
     if -1 in places or any(b < a for a, b in zip(places, places[1:])):
         raise MessageError('step record rows are not targets, sensors with what they saw, commands, live peers')
