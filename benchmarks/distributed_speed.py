@@ -16,10 +16,15 @@ same-traffic floor (`pingpong.floor_rate`: mtd's own deliveries with the
 algorithm's message sizes and nothing else, the steps after the first
 `--short`) and its launch, timed as the difference of a `--steps` and a
 `--short` launch (their lockstep wall times: start-up, the first steps and
-the wind-down cancel), and prints each pair's ratio and their mean.
+the wind-down cancel), and prints each pair's ratio and their mean. With
+--before TREE (another checkout with its own ros2_ws build, as for
+paired_speed.py) each pair also launches that tree's code, in the same
+minute, and prints its ratio and the after / before ratio.
 """
 
 import argparse
+import os
+import subprocess
 import sys
 import tempfile
 import threading
@@ -28,6 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from paired_speed import PACKAGES  # noqa: E402
 from pingpong import bare_rate, floor_rate  # noqa: E402
 
 from mtd_bringup.launch import degraded_lines, launch_run  # noqa: E402
@@ -72,6 +78,22 @@ def measure(algorithm, case, steps, warmup, bag, agents_per_process=1):
     return rate, sum(agents) / len(agents), peak.get('world', 0), peak.get('evaluator', 0), bag_size
 
 
+ONE_WALL = '''
+import sys
+sys.path.insert(0, sys.argv[1])
+from distributed_speed import launch_wall
+print(launch_wall(sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])))
+'''
+
+
+def tree_wall(tree, algorithm, case, steps, warmup):
+    """`launch_wall` with the sources of `tree` (its own ros2_ws build), in a process of its own."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(Path(tree) / 'src' / p) for p in PACKAGES))
+    out = subprocess.run([sys.executable, '-c', ONE_WALL, str(Path(__file__).parent), algorithm, case, str(steps),
+                          str(warmup)], env=env, check=True, capture_output=True, text=True, timeout=1800).stdout
+    return float(out.strip().splitlines()[-1])
+
+
 def launch_wall(algorithm, case, steps, warmup):
     """The lockstep wall seconds (the end event's `wall_s`) of one whole launch at one agent a process."""
     summary = launch_run(load_scenario('standard'), str(resolve_path('standard').resolve()), case, algorithm, 1, 0,
@@ -81,21 +103,37 @@ def launch_wall(algorithm, case, steps, warmup):
     return next(e for e in summary['events'] if e.get('event') == 'end')['wall_s']
 
 
-def against_floor(algorithms, pairs, long, short, warmup):
-    """Launch steps/s over the same-traffic floor's, in `pairs` alternating pairs per algorithm."""
-    print(f'{"algorithm":<9} {"pair":>4} {"floor":>7} {"launch":>7} {"ratio":>6}   (steps/s; launch = '
-          f'({long} - {short}) steps over the difference of the two launches lockstep wall times)', flush=True)
+def against_floor(algorithms, pairs, long, short, warmup, before=None):
+    """Launch steps/s over the same-traffic floor's, in `pairs` alternating pairs per algorithm (and `before`'s)."""
+    print(f'{"algorithm":<9} {"pair":>4} {"floor":>7} {"launch":>7} {"ratio":>6}'
+          + (f' {"before":>7} {"ratio":>6} {"after/before":>12}' if before else '')
+          + f'   (steps/s; launch = ({long} - {short}) steps over the difference of the two launches lockstep wall times)',
+          flush=True)
     for algorithm in algorithms:
         case = 'unknown' if algorithm == 'sj' else 'known'
-        ratios = []
+        ratios, old_ratios = [], []
         for pair in range(pairs):
             floor = floor_rate(algorithm, 5, long, short)
+            line = f'{algorithm:<9} {pair + 1:>4} {floor:7.1f}'
+            if before:
+                old = (long - short) / (tree_wall(before, algorithm, case, long, warmup)
+                                        - tree_wall(before, algorithm, case, short, warmup))
+                old_ratios.append(old / floor)
             rate = (long - short) / (launch_wall(algorithm, case, long, warmup)
                                      - launch_wall(algorithm, case, short, warmup))
             ratios.append(rate / floor)
-            print(f'{algorithm:<9} {pair + 1:>4} {floor:7.1f} {rate:7.1f} {rate / floor:6.3f}', flush=True)
-        print(f'{algorithm:<9} mean ratio {sum(ratios) / len(ratios):.3f} '
-              f'(min {min(ratios):.3f}, max {max(ratios):.3f})', flush=True)
+            line += f' {rate:7.1f} {rate / floor:6.3f}'
+            if before:
+                line += f' {old:7.1f} {old / floor:6.3f} {rate / old:12.3f}'
+            print(line, flush=True)
+        summary = f'{algorithm:<9} mean ratio {mean(ratios):.3f} (min {min(ratios):.3f}, max {max(ratios):.3f})'
+        if before:
+            summary += f'; before {mean(old_ratios):.3f}; after/before {mean(ratios) / mean(old_ratios):.3f}'
+        print(summary, flush=True)
+
+
+def mean(values):
+    return sum(values) / len(values)
 
 
 def main():
@@ -108,11 +146,14 @@ def main():
     parser.add_argument('--pingpong-each', action='store_true', help='a ping-pong before and after every launch')
     parser.add_argument('--floor', type=int, metavar='PAIRS', help='launch against its same-traffic floor, in pairs')
     parser.add_argument('--short', type=int, default=200, help='with --floor: the short launch, in steps')
+    parser.add_argument('--before', metavar='TREE', help='with --floor: also launch this checkout in every pair')
     args = parser.parse_args()
     if args.floor is not None:
         if args.floor < 1 or not 0 < args.short < args.steps:
             parser.error('--floor needs at least 1 pair and 0 < --short < --steps')
-        against_floor(args.algorithms, args.floor, args.steps, args.short, args.warmup)
+        if args.before and not (Path(args.before) / 'ros2_ws' / 'install').is_dir():
+            parser.error(f'{args.before} has no ros2_ws/install: build it with colcon first (see paired_speed.py)')
+        against_floor(args.algorithms, args.floor, args.steps, args.short, args.warmup, args.before)
         return
     bare = bare_rate(5, 3000)
     print(f'bare 5-agent lockstep ping-pong (std_msgs/UInt64, reliable): {bare:.0f} ticks/s')
