@@ -11,7 +11,9 @@ On 2 cores a step can take no less wall time than the sum over the
 processes divided by 2 (and no less than the busiest process's share):
 the figures say which floor binds. The bare ping-pong's CPU per tick
 (benchmarks/pingpong.py) is measured the same way, from 3 S1 and 3 S2
-ticks, for scale.
+ticks, for scale. With --floor, each algorithm's same-traffic floor
+(`pingpong.floor_rate`) is measured the same way, from S1 and S2 steps,
+just before its launches.
 """
 
 import argparse
@@ -23,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from pingpong import bare_rate  # noqa: E402
+from pingpong import bare_rate, floor_rate  # noqa: E402
 
 from mtd_bringup.launch import degraded_lines, launch_run  # noqa: E402
 from mtd_core.scenario import load_scenario, resolve_path  # noqa: E402
@@ -83,6 +85,13 @@ def pingpong_cpu(ticks):
     return sampler.stop(), rate
 
 
+def floor_cpu(algorithm, steps):
+    """({process name: CPU s}, steps/s) of one same-traffic floor of `steps` steps."""
+    sampler = Sampler()
+    rate = floor_rate(algorithm, 5, steps, min(100, steps - 1), on_start=sampler.start)
+    return sampler.stop(), rate
+
+
 def ms_per_unit(cpu_short, cpu_long, units):
     """{process: CPU ms per step (or tick)} from the CPU seconds of a short and a long launch `units` apart."""
     return {name: (cpu_long[name] - cpu_short.get(name, 0.0)) / units * 1e3 for name in cpu_long}
@@ -98,6 +107,7 @@ def main():
     parser.add_argument('--warmup', type=int, default=600)
     parser.add_argument('--algorithms', nargs='+', default=['parker'])
     parser.add_argument('--agents-per-process', type=int, nargs='+', default=[1, 5], metavar='K')
+    parser.add_argument('--floor', action='store_true', help="also each algorithm's same-traffic floor")
     args = parser.parse_args()
     short, long = args.steps
     if not 0 < short < long:
@@ -114,6 +124,13 @@ def main():
           f'{total / 2:13.2f} {1e3 / rate_b:16.2f}')
     for algorithm in args.algorithms:
         case = 'unknown' if algorithm == 'sj' else 'known'
+        if args.floor:
+            (cpu_a, _), (cpu_b, rate_b) = (floor_cpu(algorithm, s) for s in (short, long))
+            per_step = ms_per_unit(cpu_a, cpu_b, long - short)
+            agents = [ms for name, ms in per_step.items() if kind_of(name) == 'agents']
+            total = sum(per_step.values())
+            print(f'{"floor":<9} {"":>2} {per_step["world"]:7.2f} {per_step["evaluator"]:9.2f} {sum(agents):7.2f} '
+                  f'{max(agents):18.2f} {total:7.2f} {total / 2:13.2f} {1e3 / rate_b:16.2f}   (sizes of {algorithm})')
         for k in args.agents_per_process:
             (cpu_a, wall_a), (cpu_b, wall_b) = (launch_cpu(algorithm, case, s, args.warmup, k) for s in (short, long))
             per_step = ms_per_unit(cpu_a, cpu_b, long - short)
