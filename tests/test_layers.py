@@ -52,7 +52,8 @@ def imported(path, module, is_package):
 
 
 def import_graph(src):
-    """{module: the mtd modules it imports}: a name that is no module (`from pkg import function`) counts as `pkg`."""
+    """{module: the mtd modules it imports}: a name that is no module (`from pkg import function`) counts as `pkg`,
+    and a module's own parent packages not at all."""
     files = module_files(src)
     graph = {}
     for module, path in files.items():
@@ -60,7 +61,9 @@ def import_graph(src):
         for name in imported(path, module, path.name == '__init__.py'):
             while name and name not in files:
                 name = name.rpartition('.')[0]
-            if name and name != module:
+            # A module's own parent packages are imported before it runs: `from . import sibling` names
+            # the parent, but only the sibling is a new edge.
+            if name and name != module and not module.startswith(name + '.'):
                 targets.add(name)
         graph[module] = targets
     return graph
