@@ -17,12 +17,14 @@ ENV DEBIAN_FRONTEND=noninteractive \
     PYTHONUNBUFFERED=1
 
 # The Python dependencies apt has (the rosdep keys python3-numpy,
-# python3-shapely, python3-yaml of mtd_core), and pip for the two it has not.
+# python3-shapely, python3-yaml, python3-matplotlib of mtd_core), and pip
+# for those it has not.
 RUN apt-get update \
  && apt-get install -y --no-install-recommends \
       python3-numpy \
       python3-shapely \
       python3-yaml \
+      python3-matplotlib \
       python3-pip \
  && rm -rf /var/lib/apt/lists/*
 
@@ -36,16 +38,26 @@ RUN python3 -m pip install --break-system-packages --no-cache-dir \
       -c /tmp/requirements.txt mcap mcap-ros2-support \
  && rm /tmp/requirements.txt
 
+# gymnasium and pettingzoo (mtd_core.env, the learning environment; the
+# rosdep keys python3-gymnasium and python3-pettingzoo) are on PyPI only.
+# --no-deps with what they pull in listed: their numpy requirement is met
+# by apt's numpy, which pip must not replace with the venv's pin.
+COPY requirements.txt /tmp/requirements.txt
+RUN python3 -m pip install --break-system-packages --no-cache-dir --no-deps \
+      -c /tmp/requirements.txt gymnasium pettingzoo farama-notifications cloudpickle typing_extensions \
+ && rm /tmp/requirements.txt
+
 WORKDIR /ws
 COPY src/ /ws/src/
 
-# Whatever else the package.xml files name. python3-mcap is skipped: it was
-# installed by pip above, and rosdep must not install an unpinned copy (or
-# fail on a key it cannot resolve).
+# Whatever else the package.xml files name. python3-mcap, python3-gymnasium
+# and python3-pettingzoo are skipped: they were installed by pip above, and
+# rosdep must not install an unpinned copy (or fail on a key it cannot
+# resolve).
 RUN apt-get update \
  && rosdep update --rosdistro "$ROS_DISTRO" \
  && rosdep install --from-paths src --ignore-src --rosdistro "$ROS_DISTRO" -y \
-      --skip-keys "python3-mcap" \
+      --skip-keys "python3-mcap python3-gymnasium python3-pettingzoo" \
  && rm -rf /var/lib/apt/lists/*
 
 RUN source "/opt/ros/$ROS_DISTRO/setup.bash" \

@@ -10,6 +10,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-gymnasium</exec_depend>
+  <exec_depend>python3-pettingzoo</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
