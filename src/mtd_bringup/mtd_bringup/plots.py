@@ -6,8 +6,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mtd_core import geometry  # noqa: E402
 from mtd_core.engine import run_once  # noqa: E402
+from mtd_core.scene import draw_scene  # noqa: E402
 
 COLORS = {'krishna': '#1f77b4', 'parker': '#ff7f0e', 'sj': '#2ca02c', 'random': '#7f7f7f',
           'stationary': '#bcbd22', 'local': '#9467bd'}
@@ -65,23 +65,6 @@ def sweep(rows, configs, points, path, label):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def draw_scene(ax, area, fov, obstacles, trails, targets, title):
-    for seg in obstacles:
-        ax.plot([seg[0], seg[2]], [seg[1], seg[3]], color='black', lw=2.5)
-    for i in range(trails.shape[1]):
-        ax.plot(trails[:, i, 0], trails[:, i, 1], lw=1.0)
-        ax.plot(trails[-1, i, 0], trails[-1, i, 1], 's', ms=6, color='tab:blue')
-        region = geometry.visible_region(trails[-1, i], fov, obstacles)
-        for poly in getattr(region, 'geoms', [region]):
-            ax.fill(*poly.exterior.xy, color='tab:blue', alpha=0.15, lw=0)
-    if len(targets):
-        ax.plot(targets[:, 1], targets[:, 2], 'o', ms=3, color='tab:red')
-    ax.set_xlim(0, area)
-    ax.set_ylim(0, area)
-    ax.set_aspect('equal')
-    ax.set_title(title, fontsize=9)
 
 
 def trails_snapshot(scenario, case, algorithm, seed, path, steps=400):

@@ -121,6 +121,13 @@ def transmit(messages):
                         plan=np.array(m.plan, dtype=float).reshape(-1, 2)) for m in messages]
 
 
+def observation(snap, sensor_id, inbox):
+    """What sensor `sensor_id` knows at `snap`: its position, the targets it sees, its peers' messages in `inbox`."""
+    return Observation(step=snap.step, sensor_id=sensor_id, position=snap.sensors[sensor_id],
+                       targets=snap.visible_targets(sensor_id),
+                       peers=tuple(msg for msg in inbox if msg.sensor_id != sensor_id))
+
+
 def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
              keep_trails=False, on_step=None, track=None):
     """One run; `on_step(snapshot, commands, messages)` sees every measured step.
@@ -152,9 +159,7 @@ def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
         commands = np.zeros((n, 2))
         outbox = []
         for i, agent in enumerate(agents):
-            obs = Observation(step=snap.step, sensor_id=i, position=snap.sensors[i],
-                              targets=snap.visible_targets(i),
-                              peers=tuple(msg for msg in inbox if msg.sensor_id != i))
+            obs = observation(snap, i, inbox)
             commands[i] = agent.decide(obs)
             msg = agent.message(obs)
             if msg is not None:

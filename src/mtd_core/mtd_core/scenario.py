@@ -304,7 +304,8 @@ def _build(data, source, text, legacy_fov=False):
 
     algorithms = data.get('algorithms', {})
     try:
-        check_algorithm_params(algorithms, area=area, fov=fov, sensor_speed=rates['sensor_speed'])
+        check_algorithm_params(algorithms, area=area, fov=fov, sensor_speed=rates['sensor_speed'],
+                               n_sensors=len(sensors))
     except ParameterError as exc:
         _fail(source, exc.field, exc.problem)
 
@@ -326,7 +327,8 @@ def check_algorithm(scenario, algorithm):
     """
     params = {algorithm: scenario.algorithms.get(algorithm, {})}
     try:
-        check_algorithm_params(params, area=scenario.area, fov=scenario.fov, sensor_speed=scenario.sensor_speed)
+        check_algorithm_params(params, area=scenario.area, fov=scenario.fov, sensor_speed=scenario.sensor_speed,
+                               n_sensors=scenario.n_sensors)
     except ParameterError as exc:
         raise ScenarioError(f'{scenario.name}: field {short(exc.field)}: {exc.problem}') from None
 

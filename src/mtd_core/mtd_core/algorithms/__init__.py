@@ -14,11 +14,12 @@ from .local import Local
 from .parker import Parker
 from .plugins import AlgorithmError
 from .plugins import load as load_plugins
+from .policy import Policy, weights_problem
 from .random_walk import RandomWalk
 from .sj import SukhatmeJung
 from .stationary import Stationary
 
-BUNDLED = {cls.name: cls for cls in (Stationary, RandomWalk, Krishna, Parker, Local, SukhatmeJung)}
+BUNDLED = {cls.name: cls for cls in (Stationary, RandomWalk, Krishna, Parker, Local, SukhatmeJung, Policy)}
 
 
 class Registry(collections.abc.Mapping):
@@ -101,11 +102,12 @@ MAX_DENSITY_CELLS_ACROSS = 100
 MAX_SJ_CELLS_ACROSS = 50
 
 
-def check_algorithm_params(algorithms, area=None, fov=None, sensor_speed=None):
+def check_algorithm_params(algorithms, area=None, fov=None, sensor_speed=None, n_sensors=None):
     """Check a scenario's `algorithms` block: known names and parameters, values of the defaults' types in RANGES.
 
     With the scenario's `area`, `fov` and `sensor_speed`, the sizes the
-    parameters give the algorithms' lattices and grids are checked too.
+    parameters give the algorithms' lattices and grids are checked too; the
+    policy's weights file is read, and with `n_sensors` fitted to the scenario.
     """
     for name, params in algorithms.items():
         if not isinstance(name, str) or name not in REGISTRY:
@@ -128,6 +130,10 @@ def check_algorithm_params(algorithms, area=None, fov=None, sensor_speed=None):
             problem = _scale_problem(name, merged, area, fov, sensor_speed)
             if problem:
                 raise ParameterError(*problem)
+        if name == 'policy':
+            problem = weights_problem(merged['weights'], n_sensors)
+            if problem:
+                raise ParameterError('algorithms.policy.weights', problem)
 
 
 def _name(key):
@@ -155,7 +161,15 @@ def _scale_problem(name, p, area, fov, sensor_speed):
     return None
 
 
+#: The longest text parameter (a file name).
+MAX_TEXT = 4096
+
+
 def _check_value(field, value, expected, bounds):
+    if expected is str:
+        if not isinstance(value, str) or len(value) > MAX_TEXT or '\0' in value:
+            raise ParameterError(field, f'must be a text of at most {MAX_TEXT} characters, got {short(value)}')
+        return
     if expected is bool:
         if not isinstance(value, bool):
             raise ParameterError(field, f'must be true or false, got {short(value)}')

@@ -1,0 +1,137 @@
+"""One sensor's `Observation` as fixed-size arrays, for learned policies (docs/learning.md).
+
+The learning environment (`env`) hands these arrays to a learner and the
+`policy` algorithm computes the same ones from the same Observation in
+`mtd sim` and in every agent process, so a policy sees in deployment what
+it saw in training. Plain numpy, no Gymnasium: the agents need only this.
+
+An encoding holds only what the Observation holds: the sensor's position,
+the targets it sees (the `target_slots` nearest, nearest first, with a
+mask), how many it sees, and its peers' messages of the step before (each
+peer's position by sensor id, with a mask; with `share='targets'` also
+the targets the peers saw, nearest first, with a mask).
+"""
+
+import numpy as np
+
+from .packets import PeerMessage
+
+#: What a sensor's message carries in the environment and for the `policy` algorithm.
+SHARES = ('position', 'targets')
+#: The inputs a policy may take: the flat encoding or the hand-picked features of it.
+INPUTS = ('flat', 'features')
+
+
+class Encoding:
+    """The arrays of one sensor's Observation: `keys`, `bounds`, `encode`, `flatten` and `features`.
+
+    `info` is the scenario's `WorldInfo`; `target_slots` the targets kept
+    of the many a sensor may see; `share` what the peers' messages carry.
+    """
+
+    def __init__(self, info, target_slots=8, share='position'):
+        if share not in SHARES:
+            raise ValueError(f'share must be one of {", ".join(SHARES)}, got {share!r}')
+        if isinstance(target_slots, bool) or not isinstance(target_slots, (int, np.integer)) or target_slots < 1:
+            raise ValueError(f'target_slots must be a whole number of at least 1, got {target_slots!r}')
+        self.info, self.target_slots, self.share = info, int(target_slots), share
+        a, t, peers, inf = info.area, self.target_slots, info.n_sensors - 1, np.inf
+        targets = (np.tile([0.0, 0.0, -inf, -inf], (t, 1)), np.tile([a, a, inf, inf], (t, 1)))
+        bounds = {'position': (np.zeros(2), np.full(2, a)),
+                  'targets': targets, 'target_mask': (np.zeros(t), np.ones(t)),
+                  'n_targets': (np.zeros(1), np.full(1, inf)),
+                  'peers': (np.zeros((peers, 2)), np.full((peers, 2), a)),
+                  'peer_mask': (np.zeros(peers), np.ones(peers))}
+        if share == 'targets':
+            bounds.update(peer_targets=targets, peer_target_mask=(np.zeros(t), np.ones(t)))
+        #: {key: (low, high)}, in sorted key order: the order of `flatten` and of Gymnasium's Dict.
+        self.bounds = dict(sorted(bounds.items()))
+        self.keys = tuple(self.bounds)
+        self.size = sum(low.size for low, _ in self.bounds.values())
+
+    @staticmethod
+    def flat_size(n_sensors, target_slots, share='position'):
+        """The length of the flat encoding of a scenario with `n_sensors` (its `size`)."""
+        return 3 + 5 * target_slots + 3 * (n_sensors - 1) + (5 * target_slots if share == 'targets' else 0)
+
+    def encode(self, obs):
+        """{key: float64 array} of one Observation."""
+        position = np.asarray(obs.position, dtype=float)
+        out = {'position': position.copy(), 'n_targets': np.array([float(len(obs.targets))])}
+        out['targets'], out['target_mask'] = self._slots(obs.targets, position)
+        peers = np.zeros((self.info.n_sensors - 1, 2))
+        mask = np.zeros(self.info.n_sensors - 1)
+        for msg in obs.peers:
+            slot = msg.sensor_id - (msg.sensor_id > obs.sensor_id)
+            peers[slot] = msg.position
+            mask[slot] = 1.0
+        out['peers'], out['peer_mask'] = peers, mask
+        if self.share == 'targets':
+            rows = [np.asarray(m.targets, dtype=float).reshape(-1, 5) for m in obs.peers]
+            rows = np.concatenate(rows) if rows else np.zeros((0, 5))
+            _, first = np.unique(rows[:, 0], return_index=True)
+            out['peer_targets'], out['peer_target_mask'] = self._slots(rows[np.sort(first)], position)
+        return {k: out[k] for k in self.keys}
+
+    def message(self, obs):
+        """What a sensor sends its peers after deciding: its position, and with `share='targets'` what it sees."""
+        targets = obs.targets if self.share == 'targets' else np.zeros((0, 5))
+        return PeerMessage(sensor_id=obs.sensor_id, step=obs.step, position=tuple(obs.position), targets=targets)
+
+    def _slots(self, rows, position):
+        """The `target_slots` rows nearest `position` (x, y, vx, vy), nearest first, and their mask."""
+        slots, mask = np.zeros((self.target_slots, 4)), np.zeros(self.target_slots)
+        if len(rows):
+            d = np.hypot(rows[:, 1] - position[0], rows[:, 2] - position[1])
+            keep = np.argsort(d, kind='stable')[:self.target_slots]
+            slots[:len(keep)] = rows[keep, 1:5]
+            mask[:len(keep)] = 1.0
+        return slots, mask
+
+    def flatten(self, encoded):
+        """One float64 vector of `size`: the arrays in `keys` order, each row-major (gymnasium.spaces.flatten)."""
+        return np.concatenate([np.asarray(encoded[k], dtype=float).ravel() for k in self.keys])
+
+    def unflatten(self, vector):
+        out, at = {}, 0
+        for key, (low, _) in self.bounds.items():
+            out[key] = np.asarray(vector[at:at + low.size], dtype=float).reshape(low.shape)
+            at += low.size
+        return out
+
+    def features(self, encoded):
+        """FEATURES of an encoding: a few numbers of order one that a small policy can weigh.
+
+        Offsets are in FOV reaches from the sensor, velocities in target
+        speeds. A target is taken to be a peer's too when it lies in the FOV
+        drawn around that peer's last position (obstacles aside): the targets
+        only this sensor holds are what the k = 1 fraction counts.
+        """
+        info = self.info
+        reach, position = info.fov.reach, encoded['position']
+        seen = encoded['target_mask'] > 0
+        targets = encoded['targets'][seen]
+        offsets = (targets[:, 0:2] - position) / reach
+        peers = encoded['peers'][encoded['peer_mask'] > 0]
+        if len(targets) and len(peers):
+            shared = info.fov.contains(targets[None, :, 0:2] - peers[:, None, :]).any(axis=0)
+        else:
+            shared = np.zeros(len(targets), dtype=bool)
+        away = position - peers
+        distance = np.hypot(away[:, 0], away[:, 1])
+        pull = np.exp(-distance / (2.0 * reach))
+        push = (away / np.maximum(distance, 1e-9)[:, None] * pull[:, None]).sum(axis=0) if len(peers) else np.zeros(2)
+        half = info.area / 2.0
+        return np.concatenate([
+            [seen.sum() / self.target_slots, (~shared).sum() / self.target_slots],
+            _mean(offsets), _mean(offsets[~shared]), _mean(targets[:, 2:4] / info.target_speed),
+            push, [pull.max() if len(peers) else 0.0], (position - half) / half])
+
+
+#: The names of `Encoding.features`, in order.
+FEATURES = ('seen', 'only_mine', 'target_dx', 'target_dy', 'only_mine_dx', 'only_mine_dy', 'target_vx', 'target_vy',
+            'peer_push_x', 'peer_push_y', 'nearest_peer', 'centre_dx', 'centre_dy')
+
+
+def _mean(rows):
+    return rows.mean(axis=0) if len(rows) else np.zeros(2)
