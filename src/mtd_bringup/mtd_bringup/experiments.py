@@ -34,7 +34,7 @@ from mtd_core import metrics
 from mtd_core.algorithms import PAPER_ALGORITHMS, REGISTRY, AlgorithmError
 from mtd_core.checks import TRACK_MEMORY
 from mtd_core.engine import run_once, target_track
-from mtd_core.scenario import CASES, load_scenario, parse_scenario, with_overrides
+from mtd_core.scenario import CASES, check_algorithm, load_scenario, parse_scenario, with_overrides
 from mtd_core.world import targets_fingerprint
 
 from . import comparison
@@ -392,7 +392,9 @@ def main(args):
     points = sweep_points(sets)
     for config in configs:
         for point in points:
-            _scenario(config, _point_json(point))       # a bad key or value fails here, before any run
+            scenario = _scenario(config, _point_json(point))     # a bad key or value fails here, before any run
+            for a in algorithms:
+                check_algorithm(scenario, a)                     # so do defaults too large, or a missing file
     paper = None
     if getattr(args, 'paper', None):
         try:

@@ -10,7 +10,7 @@ from mtd_core.engine import run_once  # noqa: E402
 from mtd_core.scene import draw_scene  # noqa: E402
 
 COLORS = {'krishna': '#1f77b4', 'parker': '#ff7f0e', 'sj': '#2ca02c', 'random': '#7f7f7f',
-          'stationary': '#bcbd22', 'local': '#9467bd'}
+          'stationary': '#bcbd22', 'local': '#9467bd', 'policy': '#d62728'}
 
 
 def k_histograms(rows, configs, path):

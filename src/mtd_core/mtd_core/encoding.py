@@ -109,29 +109,31 @@ class Encoding:
         """
         info = self.info
         reach, position = info.fov.reach, encoded['position']
-        seen = encoded['target_mask'] > 0
-        targets = encoded['targets'][seen]
-        offsets = (targets[:, 0:2] - position) / reach
+        f = np.zeros(len(FEATURES))
+        targets = encoded['targets'][encoded['target_mask'] > 0]
         peers = encoded['peers'][encoded['peer_mask'] > 0]
-        if len(targets) and len(peers):
-            shared = info.fov.contains(targets[None, :, 0:2] - peers[:, None, :]).any(axis=0)
-        else:
-            shared = np.zeros(len(targets), dtype=bool)
-        away = position - peers
-        distance = np.hypot(away[:, 0], away[:, 1])
-        pull = np.exp(-distance / (2.0 * reach))
-        push = (away / np.maximum(distance, 1e-9)[:, None] * pull[:, None]).sum(axis=0) if len(peers) else np.zeros(2)
+        if len(targets):
+            offsets = (targets[:, 0:2] - position) / reach
+            mine = ~info.fov.contains(targets[None, :, 0:2] - peers[:, None, :]).any(axis=0) if len(peers) else \
+                np.ones(len(targets), dtype=bool)
+            n_mine = int(mine.sum())
+            f[0:2] = len(targets) / self.target_slots, n_mine / self.target_slots
+            f[2:4] = offsets.mean(axis=0)
+            if n_mine:
+                f[4:6] = offsets[mine].mean(axis=0)
+            f[6:8] = targets[:, 2:4].mean(axis=0) / info.target_speed
+        if len(peers):
+            away = position - peers
+            distance = np.maximum(np.hypot(away[:, 0], away[:, 1]), 1e-9)
+            pull = np.exp(-distance / (2.0 * reach))
+            f[8:10] = (away * (pull / distance)[:, None]).sum(axis=0)
+            f[10] = pull.max()
         half = info.area / 2.0
-        return np.concatenate([
-            [seen.sum() / self.target_slots, (~shared).sum() / self.target_slots],
-            _mean(offsets), _mean(offsets[~shared]), _mean(targets[:, 2:4] / info.target_speed),
-            push, [pull.max() if len(peers) else 0.0], (position - half) / half])
+        f[11:13] = (position - half) / half
+        return f
 
 
 #: The names of `Encoding.features`, in order.
 FEATURES = ('seen', 'only_mine', 'target_dx', 'target_dy', 'only_mine_dx', 'only_mine_dy', 'target_vx', 'target_vy',
             'peer_push_x', 'peer_push_y', 'nearest_peer', 'centre_dx', 'centre_dy')
 
-
-def _mean(rows):
-    return rows.mean(axis=0) if len(rows) else np.zeros(2)
