@@ -22,22 +22,22 @@ from mtd_core.scenario import load_scenario
 
 def engine_rate(scenario, case, algorithm, seed, steps):
     started = []
-    run_once(scenario, case, algorithm, seed, 0, steps, on_step=lambda *_: started or started.append(time.perf_counter()))
-    return (steps - 1) / (time.perf_counter() - started[0])
+    run_once(scenario, case, algorithm, seed, 0, steps, on_step=lambda *_: started or started.append(time.process_time()))
+    return (steps - 1) / (time.process_time() - started[0])
 
 
 def env_rate(scenario, case, algorithm, seed, steps):
     env = MtdEnv(scenario, case, steps=steps)
     agents = make_agents(scenario, algorithm, seed, 0)
     env.reset(seed=seed)
-    start = time.perf_counter()
+    start = time.process_time()
     while env.agents:
         actions, messages = {}, {}
         for name, agent, obs in zip(env.possible_agents, agents, env.observations):
             actions[name] = agent.decide(obs)
             messages[name] = agent.message(obs)
         env.step(actions, messages)
-    return (steps - 1) / (time.perf_counter() - start)
+    return (steps - 1) / (time.process_time() - start)
 
 
 def main():

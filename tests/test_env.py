@@ -84,7 +84,9 @@ def test_the_flat_observation_is_gymnasium_flatten_of_the_dict_and_holds_only_th
     space = env.observation_space('sensor_1')
     assert flat.observation_space('sensor_1').shape == (spaces.flatdim(space),) == (env.encoding.size,)
     assert env.encoding.size == Encoding.flat_size(standard.n_sensors, 8, 'targets')
-    for agent, o in obs.items():
+    for agent, o, seen in zip(env.possible_agents, obs.values(), env.observations):
+        single = env.encoding.encode(seen)        # what the policy algorithm computes from its own Observation
+        assert list(single) == list(o) and all(np.array_equal(single[k], o[k]) for k in o)
         assert space.contains(o)
         np.testing.assert_array_equal(flat_obs[agent], spaces.flatten(space, o))
         np.testing.assert_array_equal(env.encoding.unflatten(flat_obs[agent])['targets'], o['targets'])

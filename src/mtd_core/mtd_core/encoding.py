@@ -48,45 +48,60 @@ class Encoding:
         self.bounds = dict(sorted(bounds.items()))
         self.keys = tuple(self.bounds)
         self.size = sum(low.size for low, _ in self.bounds.values())
+        ends = np.cumsum([0] + [low.size for low, _ in self.bounds.values()])
+        self._layout = [(k, ends[i], ends[i + 1], low.shape) for i, (k, (low, _)) in enumerate(self.bounds.items())]
 
     @staticmethod
     def flat_size(n_sensors, target_slots, share='position'):
         """The length of the flat encoding of a scenario with `n_sensors` (its `size`)."""
         return 3 + 5 * target_slots + 3 * (n_sensors - 1) + (5 * target_slots if share == 'targets' else 0)
 
-    def encode(self, obs):
-        """{key: float64 array} of one Observation."""
-        position = np.asarray(obs.position, dtype=float)
-        out = {'position': position.copy(), 'n_targets': np.array([float(len(obs.targets))])}
-        out['targets'], out['target_mask'] = self._slots(obs.targets, position)
-        peers = np.zeros((self.info.n_sensors - 1, 2))
-        mask = np.zeros(self.info.n_sensors - 1)
-        for msg in obs.peers:
-            slot = msg.sensor_id - (msg.sensor_id > obs.sensor_id)
-            peers[slot] = msg.position
-            mask[slot] = 1.0
-        out['peers'], out['peer_mask'] = peers, mask
-        if self.share == 'targets':
-            rows = [np.asarray(m.targets, dtype=float).reshape(-1, 5) for m in obs.peers]
-            rows = np.concatenate(rows) if rows else np.zeros((0, 5))
-            _, first = np.unique(rows[:, 0], return_index=True)
-            out['peer_targets'], out['peer_target_mask'] = self._slots(rows[np.sort(first)], position)
-        return {k: out[k] for k in self.keys}
+    def encode(self, obs, flat=False):
+        """{key: float64 array} of one Observation, in `keys` order; with `flat`, the one vector of `flatten`."""
+        return self.encode_many([obs], flat)[0]
+
+    def encode_many(self, observations, flat=False):
+        """`encode` of each of `observations`: the rows of one (n, size) array, filled together.
+
+        The environment encodes all its sensors' observations of a step in one call.
+        """
+        n = len(observations)
+        vectors = np.zeros((n, self.size))
+        part = {k: vectors[:, a:b].reshape((n,) + shape) for k, a, b, shape in self._layout}
+        positions = part['position']
+        positions[:] = [o.position for o in observations]
+        part['n_targets'][:, 0] = [len(o.targets) for o in observations]
+        rows = [(i, m.sensor_id - (m.sensor_id > o.sensor_id), m) for i, o in enumerate(observations) for m in o.peers]
+        if rows:
+            who, slot, messages = zip(*rows)
+            part['peers'][who, slot] = np.array([m.position for m in messages], dtype=float)
+            part['peer_mask'][who, slot] = 1.0
+        for i, o in enumerate(observations):
+            self._slots(o.targets, positions[i], part['targets'][i], part['target_mask'][i])
+            if self.share == 'targets':
+                seen = [np.asarray(m.targets, dtype=float).reshape(-1, 5) for m in o.peers]
+                seen = np.concatenate(seen) if seen else np.zeros((0, 5))
+                _, first = np.unique(seen[:, 0], return_index=True)
+                self._slots(seen[np.sort(first)], positions[i], part['peer_targets'][i], part['peer_target_mask'][i])
+        if flat:
+            return list(vectors)
+        return [{k: part[k][i] for k in self.keys} for i in range(n)]
 
     def message(self, obs):
         """What a sensor sends its peers after deciding: its position, and with `share='targets'` what it sees."""
         targets = obs.targets if self.share == 'targets' else np.zeros((0, 5))
         return PeerMessage(sensor_id=obs.sensor_id, step=obs.step, position=tuple(obs.position), targets=targets)
 
-    def _slots(self, rows, position):
-        """The `target_slots` rows nearest `position` (x, y, vx, vy), nearest first, and their mask."""
-        slots, mask = np.zeros((self.target_slots, 4)), np.zeros(self.target_slots)
-        if len(rows):
+    def _slots(self, rows, position, slots, mask):
+        """Fill `slots` with x, y, vx, vy of the rows nearest `position`, nearest first, and `mask` with 1s."""
+        n = len(rows)
+        if n == 1:
+            slots[0], mask[0] = rows[0, 1:5], 1.0
+        elif n:
             d = np.hypot(rows[:, 1] - position[0], rows[:, 2] - position[1])
             keep = np.argsort(d, kind='stable')[:self.target_slots]
             slots[:len(keep)] = rows[keep, 1:5]
             mask[:len(keep)] = 1.0
-        return slots, mask
 
     def flatten(self, encoded):
         """One float64 vector of `size`: the arrays in `keys` order, each row-major (gymnasium.spaces.flatten)."""

@@ -115,10 +115,7 @@ class MtdEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError('the episode is over: call reset()')
-        commands = np.zeros((len(self.possible_agents), 2))
-        for i, agent in enumerate(self.possible_agents):
-            if agent in actions:
-                commands[i] = np.asarray(actions[agent], dtype=float).reshape(2)
+        commands = np.array([actions.get(a, (0.0, 0.0)) for a in self.possible_agents], dtype=float).reshape(-1, 2)
         if messages is None:
             messages = {a: self.encoding.message(o) for a, o in zip(self.possible_agents, self.observations)}
         outbox = [messages[a] for a in self.possible_agents if messages.get(a) is not None]
@@ -145,12 +142,9 @@ class MtdEnv(ParallelEnv):
         self.observations = [observation(snap, i, self.inbox) for i in range(len(self.possible_agents))]
         if self.render_mode == 'rgb_array':
             self.trails.append(snap.sensors)
-        obs, infos = {}, {}
-        for agent, o in zip(self.possible_agents, self.observations):
-            encoded = self.encoding.encode(o)
-            obs[agent] = self.encoding.flatten(encoded) if self.flat else encoded
-            infos[agent] = {'step': snap.step, 'counts': self.counts.copy()}
-        return obs, infos
+        obs = dict(zip(self.possible_agents, self.encoding.encode_many(self.observations, self.flat)))
+        counts = self.counts.copy()
+        return obs, {a: {'step': snap.step, 'counts': counts} for a in self.possible_agents}
 
     def render(self):
         """The scene as an (H, W, 3) uint8 array: the plots' drawing of obstacles, trails, views and targets."""

@@ -122,8 +122,9 @@ class Policy(Algorithm):
         self.encoding = Encoding(info, self.network.target_slots, self.network.share)
 
     def inputs(self, obs):
-        encoded = self.encoding.encode(obs)
-        return self.encoding.features(encoded) if self.network.input == 'features' else self.encoding.flatten(encoded)
+        if self.network.input == 'features':
+            return self.encoding.features(self.encoding.encode(obs))
+        return self.encoding.encode(obs, flat=True)
 
     def decide(self, obs):
         return self.info.sensor_speed * self.network(self.inputs(obs))
