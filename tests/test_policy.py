@@ -144,3 +144,16 @@ def test_an_agent_node_with_bad_weights_exits_2_with_one_line(tmp_path, domain):
                                '-p', f'scenario:={path}', '-p', 'algorithm:=policy', '-p', f'run_key_file:={key}'],
                               env=isolated_env(domain), capture_output=True, text=True, timeout=60)
         _one_line(proc, text)
+
+
+def test_the_training_script_gives_the_same_weights_from_the_same_seed(tmp_path):
+    """A short run of examples/learned-policy/train.py twice: the same seed, the same weights (and another seed, others)."""
+    script = ROOT / 'examples' / 'learned-policy' / 'train.py'
+    short = ('--iterations', '1', '--population', '3', '--elite', '1', '--episodes', '2', '--steps', '20', '--jobs', '1')
+    for name, seed in (('a', 7), ('b', 7), ('c', 8)):
+        proc = subprocess.run([sys.executable, str(script), *short, '--seed', str(seed), '--out', str(tmp_path / name)],
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+    a, b, c = (Network(str(tmp_path / f'{name}.npz')).layers[0][0] for name in 'abc')
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
