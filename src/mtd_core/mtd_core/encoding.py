@@ -48,6 +48,9 @@ class Encoding:
         self.bounds = dict(sorted(bounds.items()))
         self.keys = tuple(self.bounds)
         self.size = sum(low.size for low, _ in self.bounds.values())
+        #: others[i]: the sensor ids of sensor i's peer slots, in slot order.
+        self.others = np.array([[j for j in range(peers + 1) if j != i] for i in range(peers + 1)],
+                               dtype=int).reshape(peers + 1, peers)
         ends = np.cumsum([0] + [low.size for low, _ in self.bounds.values()])
         self._layout = [(k, ends[i], ends[i + 1], low.shape) for i, (k, (low, _)) in enumerate(self.bounds.items())]
 
@@ -61,21 +64,43 @@ class Encoding:
         return self.encode_many([obs], flat)[0]
 
     def encode_many(self, observations, flat=False):
-        """`encode` of each of `observations`: the rows of one (n, size) array, filled together.
+        """`encode` of each of `observations`: the rows of one (n, size) array, filled together."""
+        vectors, part = self._parts(observations)
+        for i, o in enumerate(observations):
+            for msg in o.peers:
+                slot = msg.sensor_id - (msg.sensor_id > o.sensor_id)
+                part['peers'][i, slot] = msg.position
+                part['peer_mask'][i, slot] = 1.0
+        return self._finish(observations, vectors, part, flat)
 
-        The environment encodes all its sensors' observations of a step in one call.
+    def encode_step(self, observations, inbox, flat=False):
+        """`encode_many` of every sensor's Observation of one step, whose peers are `inbox` less its own message.
+
+        What `engine.observation` gives: the environment's fast path, the
+        peers of all sensors filled from the one inbox at once.
         """
+        vectors, part = self._parts(observations)
+        if inbox:
+            positions, sent = np.zeros((len(self.others), 2)), np.zeros(len(self.others))
+            for msg in inbox:
+                positions[msg.sensor_id] = msg.position
+                sent[msg.sensor_id] = 1.0
+            part['peers'][:] = positions[self.others]
+            part['peer_mask'][:] = sent[self.others]
+        return self._finish(observations, vectors, part, flat)
+
+    def _parts(self, observations):
+        """A zero (n, size) array and {key: its (n, ...) view}, with the positions and target counts filled."""
         n = len(observations)
         vectors = np.zeros((n, self.size))
         part = {k: vectors[:, a:b].reshape((n,) + shape) for k, a, b, shape in self._layout}
-        positions = part['position']
-        positions[:] = [o.position for o in observations]
+        part['position'][:] = [o.position for o in observations]
         part['n_targets'][:, 0] = [len(o.targets) for o in observations]
-        rows = [(i, m.sensor_id - (m.sensor_id > o.sensor_id), m) for i, o in enumerate(observations) for m in o.peers]
-        if rows:
-            who, slot, messages = zip(*rows)
-            part['peers'][who, slot] = np.array([m.position for m in messages], dtype=float)
-            part['peer_mask'][who, slot] = 1.0
+        return vectors, part
+
+    def _finish(self, observations, vectors, part, flat):
+        """Fill the target slots (and the peers' targets), and hand back the rows or their mappings."""
+        positions = part['position']
         for i, o in enumerate(observations):
             self._slots(o.targets, positions[i], part['targets'][i], part['target_mask'][i])
             if self.share == 'targets':
@@ -85,7 +110,7 @@ class Encoding:
                 self._slots(seen[np.sort(first)], positions[i], part['peer_targets'][i], part['peer_target_mask'][i])
         if flat:
             return list(vectors)
-        return [{k: part[k][i] for k in self.keys} for i in range(n)]
+        return [{k: part[k][i] for k in self.keys} for i in range(len(observations))]
 
     def message(self, obs):
         """What a sensor sends its peers after deciding: its position, and with `share='targets'` what it sees."""

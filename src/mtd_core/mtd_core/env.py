@@ -142,9 +142,9 @@ class MtdEnv(ParallelEnv):
         self.observations = [observation(snap, i, self.inbox) for i in range(len(self.possible_agents))]
         if self.render_mode == 'rgb_array':
             self.trails.append(snap.sensors)
-        obs = dict(zip(self.possible_agents, self.encoding.encode_many(self.observations, self.flat)))
-        counts = self.counts.copy()
-        return obs, {a: {'step': snap.step, 'counts': counts} for a in self.possible_agents}
+        obs = dict(zip(self.possible_agents, self.encoding.encode_step(self.observations, self.inbox, self.flat)))
+        info = {'step': snap.step, 'counts': self.counts.copy()}
+        return obs, dict.fromkeys(self.possible_agents, info)     # one mapping, the same for every agent
 
     def render(self):
         """The scene as an (H, W, 3) uint8 array: the plots' drawing of obstacles, trails, views and targets."""
