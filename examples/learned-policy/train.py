@@ -82,12 +82,12 @@ def init_worker(episodes, steps):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--seed', type=int, default=7, help='draws the population (default %(default)s)')
-    parser.add_argument('--iterations', type=int, default=8)
-    parser.add_argument('--population', type=int, default=10)
-    parser.add_argument('--elite', type=int, default=3)
-    parser.add_argument('--episodes', type=int, default=4, help='training episodes, alternating known and unknown')
-    parser.add_argument('--steps', type=int, default=200, help='measured steps of a training episode')
+    parser.add_argument('--seed', type=int, default=11, help='draws the population (default %(default)s)')
+    parser.add_argument('--iterations', type=int, default=6)
+    parser.add_argument('--population', type=int, default=8)
+    parser.add_argument('--elite', type=int, default=2)
+    parser.add_argument('--episodes', type=int, default=2, help='training episodes, alternating known and unknown')
+    parser.add_argument('--steps', type=int, default=600, help='measured steps of a training episode')
     parser.add_argument('--jobs', type=int, default=2)
     parser.add_argument('--out', default=str(HERE / 'weights.npz'))
     args = parser.parse_args()
