@@ -2,21 +2,24 @@
 
 `make setup` runs it once the sources are in place, so that no process of a
 run (a grid worker, a sensor agent) compiles at its first step: a short run
-of every bundled algorithm, in both cases, on a scenario with obstacles
-calls each kernel with the argument types real runs give it.
+of each bundled algorithm with kernels of its own or the world's, in both
+cases, on a scenario with obstacles, calls each kernel with the argument
+types real runs give it (the policy algorithm runs the world's kernels only,
+and needs a weights file).
 """
 
 import time
 
 from . import engine
-from .algorithms import REGISTRY
 from .scenario import CASES, load_scenario
+
+ALGORITHMS = ('stationary', 'random', 'local', 'parker', 'sj', 'krishna')
 
 
 def main():
     start = time.perf_counter()
     scenario = load_scenario('obstacles8')
-    for algorithm in sorted(REGISTRY):
+    for algorithm in ALGORITHMS:
         for case in CASES:
             engine.run_once(scenario, case, algorithm, seed=1, run=0, steps=40, warmup=40)
     print(f'mtd_core kernels compiled and cached in {time.perf_counter() - start:.1f} s')
