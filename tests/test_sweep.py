@@ -66,14 +66,21 @@ def test_a_sweep_runs_every_point_on_the_same_seeds_and_resumes(tmp_path):
               '--steps', '60', '--warmup', '100', '--jobs', '1']
     plain = mtd('experiments', '--out', str(tmp_path / 'plain'), *common, '--ceiling')
     assert plain.returncode == 0, plain.stderr
-    (ceiling,) = read_rows(tmp_path / 'plain' / 'ceiling.csv')          # one reference row per table
-    assert (ceiling['config'], ceiling['case']) == ('standard', 'known') and 0 < float(ceiling['k1']) <= 1
-    assert '*static ceiling* (K)' in (tmp_path / 'plain' / 'table2.md').read_text()
+    static, mobile = read_rows(tmp_path / 'plain' / 'ceiling.csv')      # two reference rows per table
+    assert [(r['config'], r['case'], r['ceiling']) for r in (static, mobile)] == [
+        ('standard', 'known', 'static'), ('standard', 'known', 'mobile')]
+    assert 0 < float(static['k1']) <= 1 and 0 < float(mobile['k1']) <= 1
+    table = (tmp_path / 'plain' / 'table2.md').read_text()
+    assert '*static ceiling* (K)' in table and '*mobile ceiling* (K)' in table and 'static → mobile' in table
     swept = mtd('experiments', '--out', str(tmp_path / 'sweep'), *common, '--set', 'sensor_speed=3,4.5')
     assert swept.returncode == 0, swept.stderr
     rows = read_rows(tmp_path / 'sweep' / 'table2.csv')
     assert [r['sensor_speed'] for r in rows] == ['3', '4.5']
-    (base,) = read_rows(tmp_path / 'plain' / 'table2.csv')
+    base, reference = read_rows(tmp_path / 'plain' / 'table2.csv')
+    assert (base['algorithm'], reference['algorithm']) == ('parker', 'mobile_ceiling')
+    assert reference['k0'] == mobile['k0'] and reference['static_to_mobile'] == ''
+    low, high = 1 - float(static['k0']), 1 - float(mobile['k0'])
+    assert abs(float(base['static_to_mobile']) - (1 - float(base['k0']) - low) / (high - low)) < 1e-5
     # The point that equals the bundled value is the plain grid's cell, digit for digit.
     assert [rows[0][k] for k in ('k0', 'k1', 'k2', 'k1_ci95')] == [base[k] for k in ('k0', 'k1', 'k2', 'k1_ci95')]
     assert rows[1]['k1'] != rows[0]['k1']

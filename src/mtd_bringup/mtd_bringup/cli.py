@@ -309,6 +309,10 @@ def build_parser():
     p.add_argument('--runs', type=_runs, default=4, help='held-still runs the targets are sampled from')
     p.add_argument('--steps', type=_steps, default=1000, help='steps per run after the warm-up')
     p.add_argument('--spacing', type=_float_type(0, strict=True), default=10.0, help='candidate grid spacing')
+    p.add_argument('--mobile', action='store_true',
+                   help='the mobile ceiling instead: a central planner that knows every target, on the targets of '
+                        "the grid's runs (--seed, runs 0 .. --runs - 1); --spacing does not apply")
+    p.add_argument('--seed', type=_seed, default=1, help="--mobile: the seed of the runs (default 1, the grid's)")
     p.add_argument('--json', action='store_true', help='print the result as JSON')
     p.set_defaults(func=_lazy_main('coverage'))
 

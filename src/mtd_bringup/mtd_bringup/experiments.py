@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mtd_core import metrics
+from mtd_core import metrics, mobile_ceiling
 from mtd_core.algorithms import PAPER_ALGORITHMS, REGISTRY, AlgorithmError
 from mtd_core.checks import TRACK_MEMORY
 from mtd_core.engine import run_once, target_track
@@ -48,7 +48,10 @@ CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles
 BASELINES = ('random', 'stationary', 'local')
 LABELS = {'krishna': 'Krishna', 'parker': 'Parker', 'sj': 'SJ', 'random': 'Random',
           'stationary': 'Stationary', 'local': 'Local'}
-CSV_COLUMNS = ('config', 'case', 'algorithm', 'runs', 'steps', 'k0', 'k1', 'k2', 'k3', 'k4plus', 'k1_ci95', 'A')
+CSV_COLUMNS = ('config', 'case', 'algorithm', 'runs', 'steps', 'k0', 'k1', 'k2', 'k3', 'k4plus', 'k1_ci95', 'A',
+               'static_to_mobile')
+#: The mobile ceiling's runs in the grid (`--ceiling`): a task of its own, on the runs' seeds and targets.
+MOBILE = 'mobile_ceiling'
 SWEEP_COLUMNS = ('k0_ci95',)
 #: Seconds `--scheduler` has to answer: an address nothing listens on is one line, not a hang.
 CONNECT_TIMEOUT = 10
@@ -141,10 +144,13 @@ def run_task(task, text, track=None):
     """One run of the grid, a Dask task; importable by name, so a worker needs only the project installed."""
     config, point_json, case, algorithm, run, seed, steps, warmup = task
     scenario = _scenario(config, point_json, text)
-    try:
-        result = run_once(scenario, case, algorithm, seed, run, steps, warmup, track=track)
-    except AlgorithmError as exc:
-        return {'failed': str(exc)}       # a plugin's failure is the run's result, not a worker's traceback
+    if algorithm == MOBILE:       # steps its own targets: it reads each target's wall, which a track does not hold
+        result = mobile_ceiling.run_once(scenario, case, seed, run, steps, warmup)
+    else:
+        try:
+            result = run_once(scenario, case, algorithm, seed, run, steps, warmup, track=track)
+        except AlgorithmError as exc:
+            return {'failed': str(exc)}       # a plugin's failure is the run's result, not a worker's traceback
     s = result.summary()
     row = {'config': config, 'case': case, 'algorithm': algorithm, 'run': run,
            'fractions': [float(f) for f in s.fractions], 'steps': s.steps, 'empty_steps': s.empty_steps,
@@ -323,6 +329,23 @@ def ceiling_rows(configs, points, cases):
     return out
 
 
+def add_static_to_mobile(rows, ceilings):
+    """Each algorithm row's `static_to_mobile`: (its seen - the static ceiling's) / (the mobile ceiling's - the static's).
+
+    0 is the best static placement, 1 the mobile ceiling; '' where a ceiling is missing or the two are equal.
+    """
+    mobile = {(r['config'], _point_json(r['set']), r['case']): 1.0 - r['k0'] for r in rows if r['algorithm'] == MOBILE}
+    for r in rows:
+        key = (r['config'], _point_json(r['set']), r['case'])
+        static = (ceilings or {}).get(key)
+        r['static_to_mobile'] = ''
+        if r['algorithm'] != MOBILE and static is not None and key in mobile:
+            low, high = 1.0 - static['k0'], mobile[key]
+            if high != low:
+                r['static_to_mobile'] = (1.0 - r['k0'] - low) / (high - low)
+    return rows
+
+
 def markdown_tables(rows, configs, ceilings=None):
     titles = {'standard': 'Table 2(a): standard test case (5 sensors, 5 obstacles, 2 sources, FOV 60)',
               'fov75': 'Table 2(b): FOV increased to 75', 'fov30': 'Table 2(c): FOV decreased to 30',
@@ -338,19 +361,31 @@ def markdown_tables(rows, configs, ceilings=None):
         out += [f'### {title}', '',
                 f'{runs_text(runs)} x {steps} measured steps; fraction of targets seen by exactly k sensors; '
                 + ('± is the 95% interval of k = 1.' if runs > 1 else f'{NO_INTERVAL} or more (--runs).'), '',
-                '| Algorithm | k = 0 | k = 1 | k = 2 | k = 3 | k ≥ 4 | A |', '|---|---|---|---|---|---|---|']
-        for r in sorted(sub, key=lambda r: (r['case'], _algorithm_order(r['algorithm']))):
+                '| Algorithm | k = 0 | k = 1 | k = 2 | k = 3 | k ≥ 4 | A |' + (' static → mobile |' if ceilings else ''),
+                '|---|---|---|---|---|---|---|' + ('---|' if ceilings else '')]
+        algorithm_rows = [r for r in sub if r['algorithm'] != MOBILE]
+        for r in sorted(algorithm_rows, key=lambda r: (r['case'], _algorithm_order(r['algorithm']))):
             label = f"{LABELS.get(r['algorithm'], r['algorithm'])} ({r['case'][0].upper()})"
+            way = r.get('static_to_mobile', '')
             out.append(f"| {label} | {r['k0']:.3f} | **{r['k1']:.3f}**{plus_minus(r['k1_ci95'])} | {r['k2']:.3f} | "
-                       f"{r['k3']:.3f} | {r['k4plus']:.3f} | {r['A']:.2f} |")
+                       f"{r['k3']:.3f} | {r['k4plus']:.3f} | {r['A']:.2f} |"
+                       + (f' {way:.2f} |' if way != '' else ' |' if ceilings else ''))
         for case in dict.fromkeys(r['case'] for r in sub):
             c = (ceilings or {}).get((config, point_json, case))
             if c is not None:
                 out.append(f"| *static ceiling* ({case[0].upper()}) | {c['k0']:.3f} | {c['k1']:.3f} | "
-                           f"{c['k2']:.3f} | {c['k3']:.3f} | {c['k4plus']:.3f} | |")
+                           f"{c['k2']:.3f} | {c['k3']:.3f} | {c['k4plus']:.3f} | | 0 |")
+            m = next((r for r in sub if r['algorithm'] == MOBILE and r['case'] == case), None)
+            if m is not None:
+                out.append(f"| *mobile ceiling* ({case[0].upper()}) | {m['k0']:.3f} | {m['k1']:.3f}"
+                           f"{plus_minus(m['k1_ci95'])} | {m['k2']:.3f} | "
+                           f"{m['k3']:.3f} | {m['k4plus']:.3f} | {m['A']:.2f} | 1 |")
         if ceilings:
             out += ['', '*static ceiling*: the best static placement of the sensors (greedy, line of sight, '
-                    'on the targets of the case; `mtd ceiling`): the fraction it sees is 1 - k0.']
+                    'on the targets of the case; `mtd ceiling`): the fraction it sees is 1 - k0. '
+                    '*mobile ceiling*: a central planner that knows every target and moves the sensors by the '
+                    "world's rules, on the same runs' targets (`mtd ceiling --mobile`). "
+                    'static → mobile: how far each algorithm gets from the one (0) to the other (1), in seen fraction.']
         out.append('')
     return '\n'.join(out)
 
@@ -406,11 +441,13 @@ def main(args):
         params['set'] = [[k, v] for k, v in sets]
     done = load_done(out, params)
     # A point that sets steps or warmup runs with its own value (None: the overridden scenario's).
+    ceiling = getattr(args, 'ceiling', False)
+    planned = algorithms + [MOBILE] if ceiling else algorithms
     tasks = [(c, _point_json(p), case, a, r, args.seed, None if 'steps' in p else args.steps,
               None if 'warmup' in p else args.warmup)
-             for c in configs for p in points for case in cases for a in algorithms for r in range(args.runs)
+             for c in configs for p in points for case in cases for a in planned for r in range(args.runs)
              if (c, _point_json(p), case, a, r) not in done]
-    total = len(configs) * len(points) * len(cases) * len(algorithms) * args.runs
+    total = len(configs) * len(points) * len(cases) * len(planned) * args.runs
     head = f'mtd experiments: {total} runs ({total - len(tasks)} already in {out})'
     if tasks:
         texts = {c: scenarios[c].text for c in configs}
@@ -429,15 +466,20 @@ def main(args):
     else:
         print(f'{head}, nothing to run', file=sys.stderr)
     try:
-        rows = aggregate_rows(done, configs, cases, algorithms, points)
+        rows = aggregate_rows(done, configs, cases, planned, points)
     except ValueError:          # metrics.aggregate: no run of a cell had a target in the area
         raise UsageError(f'no run of some cell had a target in the area in {args.steps} steps after a warm-up of '
                          f'{args.warmup}: nothing to average (a longer --warmup lets targets enter)') from None
-    ceilings = ceiling_rows(configs, points, cases) if getattr(args, 'ceiling', False) else None
+    ceilings = ceiling_rows(configs, points, cases) if ceiling else None
+    add_static_to_mobile(rows, ceilings)
     if ceilings:
-        write_csv([{'config': c, 'set': p, 'case': case, **row} for (c, p, case), row in ceilings.items()],
-                  ('config', 'set', 'case', 'k0', 'k1', 'k2', 'k3', 'k4plus'), out / 'ceiling.csv')
-    write_comparisons(rows, configs, points, paper, out)
+        mobile = {(r['config'], _point_json(r['set']), r['case']): r for r in rows if r['algorithm'] == MOBILE}
+        write_csv([{**row, 'config': c, 'set': p, 'case': case, 'ceiling': kind}
+                   for (c, p, case), static in ceilings.items()
+                   for kind, row in (('static', static), ('mobile', mobile.get((c, p, case)))) if row is not None],
+                  ('config', 'set', 'case', 'ceiling', 'k0', 'k1', 'k2', 'k3', 'k4plus'), out / 'ceiling.csv')
+    algorithm_rows = [r for r in rows if r['algorithm'] != MOBILE]
+    write_comparisons(algorithm_rows, configs, points, paper, out)
     from . import plots
     if sets:
         keys = [k for k, _ in sets]
@@ -445,13 +487,13 @@ def main(args):
         write_csv([{**r, **{k: json.dumps(r[k]) if not isinstance(r[k], str) else r[k] for k in keys}} for r in rows],
                   columns, out / 'table2.csv')
         (out / 'table2.md').write_text(markdown_tables(rows, configs, ceilings))
-        plots.sweep(rows, configs, points, out / 'sweep.png', point_label)
+        plots.sweep(algorithm_rows, configs, points, out / 'sweep.png', point_label)
         print(markdown_tables(rows, configs, ceilings))
         print(f'wrote {out}/table2.csv, table2.md and sweep.png')
         return 0
     write_csv(rows, CSV_COLUMNS, out / 'table2.csv')
     (out / 'table2.md').write_text(markdown_tables(rows, configs, ceilings))
-    plots.k_histograms(rows, configs, out / 'k_histograms.png')
+    plots.k_histograms(algorithm_rows, configs, out / 'k_histograms.png')
     for algorithm, case in [(a, 'unknown' if a == 'parker' else 'known') for a in algorithms]:
         if 'standard' in scenarios:
             plots.trails_snapshot(scenarios['standard'], case, algorithm, args.seed,
