@@ -274,7 +274,7 @@ PARSE_ONLY = {
     'launch': ['--agent-timeout', '--steps', '--seed', '--runs', '--bag', '--warmup', '--foxglove', '--foxglove-host'],
     'experiments': ['--runs', '--steps', '--warmup', '--seed', '--jobs', '--set', '--configs', '--scheduler'],
     'bandwidth': ['--runs', '--steps', '--seed', '--rates', '--sources', '--sensors', '--jobs', '--agent-timeout'],
-    'ceiling': ['--runs', '--steps', '--spacing', '--cases'],
+    'ceiling': ['--runs', '--steps', '--spacing', '--cases', '--seed'],
     'replay': ['--rate', '--delay', '--fast', '--foxglove', '--foxglove-host'],
 }
 

@@ -80,3 +80,20 @@ def test_the_mobile_ceiling_is_deterministic():
     one = mobile_ceiling.run_once(sc, 'unknown', 1, 0, 60)
     two = mobile_ceiling.run_once(sc, 'unknown', 1, 0, 60)
     assert (one.counts == two.counts).all()
+
+
+def test_mtd_ceiling_mobile_prints_its_rows_and_refuses_a_bad_seed():
+    import json
+    import subprocess
+    import sys
+    cmd = [sys.executable, '-m', 'mtd_bringup.cli', 'ceiling', '--mobile', '--scenario', 'no_obstacles',
+           '--cases', 'known', '--runs', '2', '--steps', '40']
+    proc = subprocess.run([*cmd, '--json'], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(proc.stdout)['rows']
+    direct = mobile_ceiling.run_many(load_scenario('no_obstacles'), 'known', 1, 2, 40)[0]
+    assert row['algorithm'] == 'mobile_ceiling' and row['runs'] == 2 and abs(row['seen'] - (1 - direct.k[0])) < 1e-12
+    text = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert text.returncode == 0 and 'mobile ceiling of 5 sensors' in text.stdout, text.stderr
+    bad = subprocess.run([*cmd, '--seed', '-1'], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and bad.stderr.startswith('mtd ceiling: error: ') and 'Traceback' not in bad.stderr
