@@ -50,6 +50,7 @@ BAD = {
     'fov negative radius': (_replace(FOV_LINE, 'fov: {shape: circle, radius: -1}'), "field 'fov.radius': must be positive"),
     'fov wider than area': (_replace(FOV_LINE, 'fov: {shape: square, half_width: 400}'), "field 'fov.half_width': the FOV must not be wider"),
     'unknown target obstacle': (STANDARD + 'unknown_target_obstacle: jump\n', "field 'unknown_target_obstacle': must be one of stay, follow"),
+    'unknown target wall': (STANDARD + 'unknown_target_wall: bounce\n', "field 'unknown_target_wall': must be one of leave, stay"),
     'boolean as number': (_replace('steps: 1000', 'steps: true'), "field 'steps': must be a number"),
     'negative size': (_replace('area: 600.0', 'area: -600'), "field 'area': must be positive"),
     'zero fov': (_replace(FOV_LINE, 'fov: {shape: square, side: 0}'), "field 'fov.side': must be positive"),

@@ -200,7 +200,7 @@ def test_a_track_over_max_bytes_is_not_made_and_a_track_of_no_steps_replays():
 @pytest.mark.parametrize('field, value, moves_targets', [
     ('area', 700.0, True), ('obstacles', np.array([[10.0, 10.0, 50.0, 50.0]]), True), ('sources', ('top',), True),
     ('emission_rate', 0.2, True), ('target_speed', 3.0, True), ('source_speed', 9.0, True),
-    ('unknown_target_obstacle', 'stay', True), ('emission_frame', 'screen', True),
+    ('unknown_target_obstacle', 'stay', True), ('emission_frame', 'screen', True), ('unknown_target_wall', 'stay', True),
     ('fov', geometry.as_fov(30.0), False), ('sensors', ((1.0, 1.0),), False), ('sensor_speed', 9.0, False),
     ('algorithms', {'parker': {}}, False)])
 def test_the_targets_fingerprint_changes_with_what_moves_targets_alone(field, value, moves_targets):
@@ -218,7 +218,7 @@ def test_the_targets_fingerprint_changes_with_what_moves_targets_alone(field, va
 #: Every Scenario field, by whether it may move targets (in targets_fingerprint) or not. A field added to
 #: Scenario must be put in one of them, which makes its author decide whether the tracks must tell it apart.
 MOVES_TARGETS = {'area', 'obstacles', 'sources', 'emission_rate', 'target_speed', 'source_speed',
-                 'unknown_target_obstacle', 'emission_frame'}
+                 'unknown_target_obstacle', 'emission_frame', 'unknown_target_wall'}
 LEAVES_TARGETS = {'name', 'text', 'fov', 'sensors', 'sensor_speed', 'algorithms',
                   'steps', 'warmup'}           # steps and warm-up are the track's own (TargetTrack.first, .steps)
 
@@ -228,3 +228,23 @@ def test_every_scenario_field_is_either_in_the_targets_fingerprint_or_leaves_the
     fields = {f.name for f in dataclasses.fields(Scenario)}
     assert fields == MOVES_TARGETS | LEAVES_TARGETS and not MOVES_TARGETS & LEAVES_TARGETS, \
         f'classify {sorted(fields - MOVES_TARGETS - LEAVES_TARGETS)} here and in world.targets_fingerprint'
+
+
+def test_unknown_case_targets_confined_by_the_wall_stay_in_the_area_and_the_default_lets_them_leave():
+    from mtd_core import engine
+    base = load_scenario('standard')
+    confined = dataclasses.replace(base, unknown_target_wall='stay')
+    counts = {}
+    for name, sc in (('leave', base), ('stay', confined)):
+        world = World(sc, 'unknown', engine.world_rng(1, 0))
+        emitted, alive = [], []
+        for _ in range(1500):
+            world.advance(np.zeros((sc.n_sensors, 2)))
+            emitted.append(world.next_id)
+            alive.append(len(world.targets))
+            assert ((world.targets[:, 1:3] >= 0) & (world.targets[:, 1:3] <= sc.area)).all()
+        counts[name] = (emitted[-1], alive[-1])
+    assert counts['stay'][1] == counts['stay'][0]                    # none ever left
+    assert counts['leave'][1] < 0.5 * counts['leave'][0]             # the default: most have left by now
+    known = [engine.target_track(sc, 'known', 1, 0, steps=50, warmup=400) for sc in (base, confined)]
+    assert np.array_equal(known[0].rows, known[1].rows)               # the known case is not touched

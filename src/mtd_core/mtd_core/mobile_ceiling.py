@@ -150,6 +150,8 @@ class MobileCeiling:
             drift = self.scenario.target_speed * 2.0 / np.pi * world.normal[world.target_wall]
             pos[1:] = pos[0] + np.arange(1, h + 1)[:, None, None] * drift[None]
         area = self.scenario.area
+        if self.case == 'unknown' and self.scenario.unknown_target_wall == 'stay':
+            np.clip(pos, 0.0, area, out=pos)                 # confined: a target at a wall stays there
         inside = ((pos >= 0.0) & (pos <= area)).all(axis=2)
         inside = np.minimum.accumulate(inside, axis=0)          # a target that left is gone
         return pos, inside

@@ -44,6 +44,7 @@ class Scenario:
     text: str = ''            # the YAML the scenario was read from, for bags
     unknown_target_obstacle: str = 'follow'   # unknown case, a target whose step is blocked: follow | stay (old)
     emission_frame: str = 'wall'            # what headings on [0, pi] are measured from: wall | screen
+    unknown_target_wall: str = 'leave'      # unknown case, a target whose step leaves the area: leave | stay
 
     @property
     def n_sensors(self):
@@ -59,9 +60,10 @@ _FIELDS = {
     'obstacles': (dict, list), 'sources': list, 'emission_rate': float,
     'target_speed': float, 'sensor_speed': float, 'source_speed': float,
     'steps': int, 'warmup': int, 'algorithms': dict, 'unknown_target_obstacle': str,
-    'emission_frame': str,
+    'emission_frame': str, 'unknown_target_wall': str,
 }
 UNKNOWN_TARGET_OBSTACLE = ('stay', 'follow')
+UNKNOWN_TARGET_WALL = ('leave', 'stay')
 #: The explicit FOV forms: shape -> the one size field it takes, and the reach it gives.
 _FOV_SIZES = {'square': {'side': 0.5, 'half_width': 1.0}, 'circle': {'radius': 1.0}}
 _REQUIRED = ('area', 'fov', 'sensors', 'obstacles', 'sources', 'emission_rate',
@@ -263,6 +265,9 @@ def _build(data, source, text, legacy_fov=False):
     if blocked not in UNKNOWN_TARGET_OBSTACLE:
         _fail(source, 'unknown_target_obstacle',
               f'must be one of {", ".join(UNKNOWN_TARGET_OBSTACLE)}, got {short(blocked)}')
+    wall = data.get('unknown_target_wall', 'leave')
+    if wall not in UNKNOWN_TARGET_WALL:
+        _fail(source, 'unknown_target_wall', f'must be one of {", ".join(UNKNOWN_TARGET_WALL)}, got {short(wall)}')
     frame = data.get('emission_frame', 'wall')
     if frame not in geometry.EMISSION_FRAMES:
         _fail(source, 'emission_frame', f'must be one of {", ".join(geometry.EMISSION_FRAMES)}, got {short(frame)}')
@@ -314,7 +319,7 @@ def _build(data, source, text, legacy_fov=False):
     return Scenario(name=name, area=area, fov=fov, sensors=sensors, obstacles=obstacles,
                     sources=tuple(sources), steps=steps, warmup=warmup,
                     algorithms=algorithms, text=text, unknown_target_obstacle=blocked,
-                    emission_frame=frame, **rates)
+                    emission_frame=frame, unknown_target_wall=wall, **rates)
 
 
 def check_algorithm(scenario, algorithm):
@@ -379,6 +384,7 @@ def scenario_yaml(scenario, description=''):
             'emission_rate': scenario.emission_rate, 'target_speed': scenario.target_speed,
             'sensor_speed': scenario.sensor_speed, 'source_speed': scenario.source_speed,
             'emission_frame': scenario.emission_frame, 'unknown_target_obstacle': scenario.unknown_target_obstacle,
+            'unknown_target_wall': scenario.unknown_target_wall,
             'steps': scenario.steps, 'warmup': scenario.warmup}
     if scenario.algorithms:
         data['algorithms'] = scenario.algorithms

@@ -43,6 +43,8 @@ def targets_fingerprint(scenario):
     fields = [scenario.area, geometry.as_segments(scenario.obstacles).tolist(), list(scenario.sources),
               scenario.emission_rate, scenario.target_speed, scenario.source_speed,
               scenario.unknown_target_obstacle, scenario.emission_frame]
+    if scenario.unknown_target_wall != 'leave':          # the fingerprints of the worlds before the option stay
+        fields.append(scenario.unknown_target_wall)
     return hashlib.sha256(json.dumps(fields).encode()).hexdigest()[:16]
 
 
@@ -123,7 +125,9 @@ class World:
         heading leaned to, and keeps that direction until a drawn step is free
         (it skirts the obstacle instead of waiting behind it; if the walk is
         blocked too it turns back and waits that step). Targets that leave the
-        area are gone.
+        area are gone, except in the unknown case with `unknown_target_wall:
+        stay`, where the wall is met like an obstacle under `stay`: the target
+        keeps its place for that step (and draws a new heading the next).
         """
         if not len(self.targets):
             return
@@ -138,9 +142,14 @@ class World:
             new = self._skirt_obstacles(t)
         else:
             new = geometry.bounce_step(t[:, 1:3].copy(), t[:, 3:5], self.obstacles)
-        t[:, 1:3] = new
         area = self.scenario.area
         inside = (new[:, 0] >= 0) & (new[:, 0] <= area) & (new[:, 1] >= 0) & (new[:, 1] <= area)
+        if self.case == 'unknown' and self.scenario.unknown_target_wall == 'stay' and not inside.all():
+            new[~inside] = t[~inside, 1:3]
+            t[~inside, 3:5] = 0.0
+            self.target_follow[~inside] = 0.0
+            inside[:] = True
+        t[:, 1:3] = new
         self.targets = t[inside]
         self.target_wall = self.target_wall[inside]
         self.target_follow = self.target_follow[inside]
