@@ -51,6 +51,7 @@ BAD = {
     'fov wider than area': (_replace(FOV_LINE, 'fov: {shape: square, half_width: 400}'), "field 'fov.half_width': the FOV must not be wider"),
     'unknown target obstacle': (STANDARD + 'unknown_target_obstacle: jump\n', "field 'unknown_target_obstacle': must be one of stay, follow"),
     'unknown target wall': (STANDARD + 'unknown_target_wall: bounce\n', "field 'unknown_target_wall': must be one of leave, stay"),
+    'sj urgency': (STANDARD + 'algorithms: {sj: {urgency: fast}}\n', "field 'algorithms.sj.urgency': must be one of surplus, ratio"),
     'boolean as number': (_replace('steps: 1000', 'steps: true'), "field 'steps': must be a number"),
     'negative size': (_replace('area: 600.0', 'area: -600'), "field 'area': must be positive"),
     'zero fov': (_replace(FOV_LINE, 'fov: {shape: square, side: 0}'), "field 'fov.side': must be positive"),

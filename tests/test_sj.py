@@ -157,3 +157,20 @@ def test_deterministic():
     b = engine.run_once(scenario, 'unknown', 'sj', seed=1, steps=50, warmup=20)
     assert np.array_equal(a.counts, b.counts)
     assert np.array_equal(a.peer_bytes, b.peer_bytes)
+
+
+def test_the_urgency_readings_surplus_and_ratio_and_the_remembered_counts():
+    algo, pos = sj((100.0, 100.0))
+    here = algo.regions.locate(pos)
+    targets = [(i, 100.0 + i, 100.0) for i in range(6)]
+    obs = observe(pos, targets, peers=[peer(1, (110.0, 110.0))])
+    u = algo.urgency(obs)
+    assert u[here] == pytest.approx((6 - 1 - 1) * algo.urgency_scale[here])          # the default, surplus
+    ratio, _ = sj((100.0, 100.0), urgency='ratio')
+    assert ratio.urgency(obs)[here] == pytest.approx(6 / 2)                           # targets per sensor
+    keeps, _ = sj((100.0, 100.0), memory=10.0)
+    keeps.decide(observe(pos, targets))
+    for _ in range(10):
+        keeps.decide(observe(pos))                                                    # the targets are gone
+    assert keeps.remembered[here] == pytest.approx(6 * 0.5, rel=1e-9)                 # half of them after a half-life
+    assert keeps.urgency(observe(pos))[here] == pytest.approx((3 - 0 - 1) * keeps.urgency_scale[here])

@@ -93,6 +93,9 @@ RANGES = {
            'repel_range': _FRACTION_OF_REACH, 'w_repel': _WEIGHT, 'turn_probability': _PROBABILITY},
 }
 RANGES['local'] = {k: RANGES['parker'][k] for k in Local.defaults}
+RANGES['sj']['memory'] = (0.0, 1e6)
+#: The values a text parameter may take.
+CHOICES = {'sj': {'urgency': ('surplus', 'ratio')}}
 #: Parker's cut-offs are the corners of piecewise-linear profiles: each at most the next.
 ORDERED = {'parker': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2')), 'local': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2'))}
 #: Krishna's lattice nodes and density cells per side, SJ's grid cells per side.
@@ -118,6 +121,11 @@ def check_algorithm_params(algorithms, area=None, fov=None, sensor_speed=None):
             if not isinstance(key, str) or key not in defaults:
                 raise ParameterError(field, f'unknown parameter (known: {", ".join(sorted(defaults)) or "none"})')
             ranges = RANGES.get(name) or getattr(REGISTRY[name], 'ranges', {})
+            if isinstance(defaults[key], str):
+                allowed = CHOICES.get(name, {}).get(key, ())
+                if value not in allowed:
+                    raise ParameterError(field, f'must be one of {", ".join(allowed)}, got {short(value)}')
+                continue
             _check_value(field, value, type(defaults[key]), ranges.get(key, (None, None)))
         merged = {**defaults, **params}
         for chain in ORDERED.get(name, ()):

@@ -77,6 +77,8 @@ class SukhatmeJung(Algorithm):
         'repel_range': 2.0,      # teammate repulsion range, in sensing ranges (2 = one FOV side)
         'w_repel': 1.0,
         'turn_probability': 0.05,
+        'urgency': 'surplus',    # surplus: (N_T - N_R - 1) per FOV area; ratio: N_T / (N_R + 1), targets per sensor
+        'memory': 0.0,           # half-life in steps of each region's remembered target count (0: none)
     }
 
     def __init__(self, sensor_id, info, params, rng):
@@ -95,6 +97,8 @@ class SukhatmeJung(Algorithm):
         self.goal_point = None
         self.heading = None
         self.last = None
+        self.remembered = np.zeros(len(self.regions))
+        self.decay = 0.5 ** (1.0 / params['memory']) if params['memory'] > 0 else 0.0
 
     def decide(self, obs):
         pos = obs.position
@@ -104,6 +108,8 @@ class SukhatmeJung(Algorithm):
         where = regions.locate(own[:, 1:3]) if len(own) else np.zeros(0, dtype=np.intp)
         if self.goal is None:
             self.goal = here
+        if self.decay:
+            self.remembered = np.maximum(self.densities(obs)[0], self.remembered * self.decay)
         lost = bool(len(own)) and not (where == self.goal).any()
         if lost or self.rng.random() < self.params['replan_probability'] or np.isinf(regions.hops[here, self.goal]):
             self.deploy(obs, here)
@@ -151,8 +157,18 @@ class SukhatmeJung(Algorithm):
         return n_targets, n_sensors
 
     def urgency(self, obs):
-        """U(r) = area(FOV) (N_T - N_R - 1) / area(r): the surplus targets per FOV if this sensor joined r."""
+        """U(r) = area(FOV) (N_T - N_R - 1) / area(r): the surplus targets per FOV if this sensor joined r.
+
+        With `memory`, N_T is each region's count remembered with that
+        half-life when it is above the count reported now (the abstract's
+        "maintains urgency estimates"); `urgency: ratio` reads the two
+        densities as targets per sensor, N_T / (N_R + 1), instead.
+        """
         n_targets, n_sensors = self.densities(obs)
+        if self.decay:
+            n_targets = self.remembered
+        if self.params['urgency'] == 'ratio':
+            return n_targets / (n_sensors + 1.0)
         return (n_targets - n_sensors - 1) * self.urgency_scale
 
     def deploy(self, obs, here):
