@@ -174,3 +174,16 @@ def test_the_urgency_readings_surplus_and_ratio_and_the_remembered_counts():
         keeps.decide(observe(pos))                                                    # the targets are gone
     assert keeps.remembered[here] == pytest.approx(6 * 0.5, rel=1e-9)                 # half of them after a half-life
     assert keeps.urgency(observe(pos))[here] == pytest.approx((3 - 0 - 1) * keeps.urgency_scale[here])
+
+
+def test_remembering_what_was_seen_keeps_a_count_only_where_no_sensor_stands():
+    algo, pos = sj((100.0, 100.0), memory=10.0, remember='seen')
+    here = algo.regions.locate(pos)
+    far = np.array([500.0, 500.0])
+    there = algo.regions.locate(far)
+    assert here != there
+    algo.decide(observe(pos, [(1, 100.0, 100.0)], peers=[peer(1, far, targets=[(7, 500.0, 500.0), (8, 510.0, 500.0)])]))
+    assert algo.remembered[here] == 1 and algo.remembered[there] == 2
+    for _ in range(10):
+        algo.decide(observe(pos))                  # its own region is seen empty; the peer's is no longer seen
+    assert algo.remembered[here] == 0 and algo.remembered[there] == pytest.approx(1.0, rel=1e-9)

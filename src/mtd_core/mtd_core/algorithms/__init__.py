@@ -95,7 +95,7 @@ RANGES = {
 RANGES['local'] = {k: RANGES['parker'][k] for k in Local.defaults}
 RANGES['sj']['memory'] = (0.0, 1e6)
 #: The values a text parameter may take.
-CHOICES = {'sj': {'urgency': ('surplus', 'ratio')}}
+CHOICES = {'sj': {'urgency': ('surplus', 'ratio'), 'remember': ('max', 'seen')}}
 #: Parker's cut-offs are the corners of piecewise-linear profiles: each at most the next.
 ORDERED = {'parker': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2')), 'local': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2'))}
 #: Krishna's lattice nodes and density cells per side, SJ's grid cells per side.

@@ -79,6 +79,8 @@ class SukhatmeJung(Algorithm):
         'turn_probability': 0.05,
         'urgency': 'surplus',    # surplus: (N_T - N_R - 1) per FOV area; ratio: N_T / (N_R + 1), targets per sensor
         'memory': 0.0,           # half-life in steps of each region's remembered target count (0: none)
+        'remember': 'max',       # max: the higher of the count now and the remembered; seen: the count now where a
+                                 # sensor stands, the remembered elsewhere
     }
 
     def __init__(self, sensor_id, info, params, rng):
@@ -109,7 +111,13 @@ class SukhatmeJung(Algorithm):
         if self.goal is None:
             self.goal = here
         if self.decay:
-            self.remembered = np.maximum(self.densities(obs)[0], self.remembered * self.decay)
+            now = self.densities(obs)[0]
+            if self.params['remember'] == 'seen':
+                seen = np.zeros(len(self.regions), dtype=bool)
+                seen[self.regions.locate(np.array([pos] + [m.position for m in obs.peers], dtype=float))] = True
+                self.remembered = np.where(seen, now, self.remembered * self.decay)
+            else:
+                self.remembered = np.maximum(now, self.remembered * self.decay)
         lost = bool(len(own)) and not (where == self.goal).any()
         if lost or self.rng.random() < self.params['replan_probability'] or np.isinf(regions.hops[here, self.goal]):
             self.deploy(obs, here)
