@@ -21,7 +21,8 @@ def test_bundled_scenarios_are_the_paper_grid_and_the_50_sensor_cost_case():
     assert grid['standard'].fov == Fov('square', 60.0) and grid['standard'].n_sensors == 5
     assert len(grid['standard'].obstacles) == 5 and grid['standard'].sources == ('top', 'left')
     assert grid['fov75'].fov.reach == 75 and grid['fov30'].fov.reach == 30
-    assert all(s.unknown_target_obstacle == 'follow' and s.emission_frame == 'wall' for s in grid.values())
+    assert all(s.unknown_target_obstacle == 'follow' and s.emission_frame == 'wall' and s.unknown_target_wall == 'leave'
+               for s in grid.values())
     assert grid['sensors7'].n_sensors == 7
     assert len(grid['obstacles8'].obstacles) == 8
     assert (grid['obstacles8'].obstacles[:5] == grid['standard'].obstacles).all()

@@ -232,8 +232,10 @@ def test_every_scenario_field_is_either_in_the_targets_fingerprint_or_leaves_the
 
 def test_unknown_case_targets_confined_by_the_wall_stay_in_the_area_and_the_default_lets_them_leave():
     from mtd_core import engine
+    from mtd_core.scenario import with_overrides
     base = load_scenario('standard')
-    confined = dataclasses.replace(base, unknown_target_wall='stay')
+    confined = with_overrides(base, {'unknown_target_wall': 'stay'})
+    assert (base.unknown_target_wall, confined.unknown_target_wall) == ('leave', 'stay')
     counts = {}
     for name, sc in (('leave', base), ('stay', confined)):
         world = World(sc, 'unknown', engine.world_rng(1, 0))

@@ -265,9 +265,9 @@ def _build(data, source, text, legacy_fov=False):
     if blocked not in UNKNOWN_TARGET_OBSTACLE:
         _fail(source, 'unknown_target_obstacle',
               f'must be one of {", ".join(UNKNOWN_TARGET_OBSTACLE)}, got {short(blocked)}')
-    wall = data.get('unknown_target_wall', 'leave')
-    if wall not in UNKNOWN_TARGET_WALL:
-        _fail(source, 'unknown_target_wall', f'must be one of {", ".join(UNKNOWN_TARGET_WALL)}, got {short(wall)}')
+    at_wall = data.get('unknown_target_wall', 'leave')
+    if at_wall not in UNKNOWN_TARGET_WALL:
+        _fail(source, 'unknown_target_wall', f'must be one of {", ".join(UNKNOWN_TARGET_WALL)}, got {short(at_wall)}')
     frame = data.get('emission_frame', 'wall')
     if frame not in geometry.EMISSION_FRAMES:
         _fail(source, 'emission_frame', f'must be one of {", ".join(geometry.EMISSION_FRAMES)}, got {short(frame)}')
@@ -319,7 +319,7 @@ def _build(data, source, text, legacy_fov=False):
     return Scenario(name=name, area=area, fov=fov, sensors=sensors, obstacles=obstacles,
                     sources=tuple(sources), steps=steps, warmup=warmup,
                     algorithms=algorithms, text=text, unknown_target_obstacle=blocked,
-                    emission_frame=frame, unknown_target_wall=wall, **rates)
+                    emission_frame=frame, unknown_target_wall=at_wall, **rates)
 
 
 def check_algorithm(scenario, algorithm):
