@@ -25,6 +25,8 @@ SWEEPS = [
                                                     'obstacle (stay: wait and redraw; follow: walk along it).'),
 ]
 ALGORITHMS = ('krishna', 'parker', 'sj')
+#: The page's sections from this heading on are written by hand (issue #21's studies) and kept as they are.
+KEPT_FROM = '## The mobile ceiling against the algorithms'
 READING = '''## Reading
 
 - The FOV reading is the one choice that moves every number: read as a side of 60 the sensors see
@@ -117,7 +119,10 @@ def main(out):
             text += f'; the intervals overlap at {", ".join(unclear)}'
         lines.append(text + '.')
     lines += ['', READING]
-    (HERE.parent / 'sensitivity.md').write_text('\n'.join(lines) + '\n')
+    page = HERE.parent / 'sensitivity.md'
+    kept = page.read_text() if page.exists() else ''
+    kept = kept[kept.index(KEPT_FROM):] if KEPT_FROM in kept else ''
+    page.write_text('\n'.join(lines) + '\n' + (('\n' + kept) if kept else ''))
     print(f'wrote {HERE.parent / "sensitivity.md"}')
 
 
