@@ -21,7 +21,8 @@ def test_bundled_scenarios_are_the_paper_grid_and_the_50_sensor_cost_case():
     assert grid['standard'].fov == Fov('square', 60.0) and grid['standard'].n_sensors == 5
     assert len(grid['standard'].obstacles) == 5 and grid['standard'].sources == ('top', 'left')
     assert grid['fov75'].fov.reach == 75 and grid['fov30'].fov.reach == 30
-    assert all(s.unknown_target_obstacle == 'follow' and s.emission_frame == 'wall' for s in grid.values())
+    assert all(s.unknown_target_obstacle == 'follow' and s.emission_frame == 'wall' and s.unknown_target_wall == 'leave'
+               for s in grid.values())
     assert grid['sensors7'].n_sensors == 7
     assert len(grid['obstacles8'].obstacles) == 8
     assert (grid['obstacles8'].obstacles[:5] == grid['standard'].obstacles).all()
@@ -50,6 +51,8 @@ BAD = {
     'fov negative radius': (_replace(FOV_LINE, 'fov: {shape: circle, radius: -1}'), "field 'fov.radius': must be positive"),
     'fov wider than area': (_replace(FOV_LINE, 'fov: {shape: square, half_width: 400}'), "field 'fov.half_width': the FOV must not be wider"),
     'unknown target obstacle': (STANDARD + 'unknown_target_obstacle: jump\n', "field 'unknown_target_obstacle': must be one of stay, follow"),
+    'unknown target wall': (STANDARD + 'unknown_target_wall: bounce\n', "field 'unknown_target_wall': must be one of leave, stay"),
+    'sj urgency': (STANDARD + 'algorithms: {sj: {urgency: fast}}\n', "field 'algorithms.sj.urgency': must be one of surplus, ratio"),
     'boolean as number': (_replace('steps: 1000', 'steps: true'), "field 'steps': must be a number"),
     'negative size': (_replace('area: 600.0', 'area: -600'), "field 'area': must be positive"),
     'zero fov': (_replace(FOV_LINE, 'fov: {shape: square, side: 0}'), "field 'fov.side': must be positive"),
