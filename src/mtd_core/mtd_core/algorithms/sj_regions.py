@@ -55,7 +55,10 @@ class RegionMap:
         p = np.asarray(points, dtype=float)
         if p.ndim == 1:
             return _locate_point(p[0], p[1], self.raster, self.resolution)
-        return _locate_rows(p.reshape(-1, 2), self.raster, self.resolution)
+        # One array type for the kernel, whatever the caller holds (a strided slice, or an agent's read-only
+        # decoded rows): a type it has not met would be compiled at a run's first step.
+        rows = np.array(p.reshape(-1, 2), dtype=float, order='C')
+        return _locate_rows(rows, self.raster, self.resolution)
 
 
 def build_regions(area, obstacles, cells=3, min_width=0.0, pixels=600):
