@@ -10,6 +10,7 @@ import contextlib
 import io
 import json
 import os
+import re
 import signal
 import struct
 import subprocess
@@ -19,7 +20,7 @@ import time
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
@@ -27,7 +28,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String, UInt32MultiArray
 from visualization_msgs.msg import Marker
 
-from mtd_bringup import cli, replay
+from mtd_bringup import cli, progress, replay
 from mtd_core import checks
 from mtd_core.packets import ROW_DTYPE, PeerMessage
 from mtd_core.scenario import MAX_SCENARIO_BYTES, SCENARIO_DIR, Scenario, ScenarioError, load_scenario, parse_scenario
@@ -41,11 +42,15 @@ STANDARD_DATA = yaml.safe_load(STANDARD)
 LONGEST = 600
 
 
+class TookTooLong(AssertionError):
+    """A time limit ran out (SIGALRM); a test that judges long work catches it."""
+
+
 @contextlib.contextmanager
 def time_limit(seconds):
     """Fail instead of hanging: SIGALRM raises in the test's thread after `seconds`."""
     def expired(signum, frame):
-        raise AssertionError(f'took longer than {seconds} s')
+        raise TookTooLong(f'took longer than {seconds} s')
     old = signal.signal(signal.SIGALRM, expired)
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
@@ -116,6 +121,7 @@ def check_scenario_text(text):
     return result
 
 
+@example(changes=[('obstacles.clearance', 136)])      # issue 24: the layout error did not name the file
 @given(st.lists(st.tuples(st.sampled_from(FIELDS + PARAMS), VALUES | NUMBERS), min_size=1, max_size=4))
 def test_fuzzed_scenario_fields_give_a_scenario_or_one_line(changes):
     data = yaml.safe_load(STANDARD)
@@ -217,21 +223,26 @@ def test_an_impossible_random_layout_is_refused_in_bounded_time():
     data = yaml.safe_load(STANDARD)
     data['obstacles'].update(count=50, clearance=60.0)
     started = time.monotonic()
-    with pytest.raises(ScenarioError, match='could not place 50 obstacles'):
+    with pytest.raises(ScenarioError, match="^fuzz.yaml: field 'obstacles': could not place 50 obstacles"):
         parse_scenario(yaml.safe_dump(data), 'fuzz.yaml')
     assert time.monotonic() - started < 10
 
 
 # --- CLI argument lists ----------------------------------------------------------------
 
-def run_cli(argv, seconds=60):
-    """cli.main in this process: (exit code, stdout, stderr)."""
+def run_cli(argv, seconds=60, still_going=False):
+    """cli.main in this process: (exit code, stdout, stderr); code None if `still_going` and `seconds` ran out."""
     out, err = io.StringIO(), io.StringIO()
-    with time_limit(seconds), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            code = cli.main(argv)
+            with time_limit(seconds):
+                code = cli.main(argv)
         except SystemExit as exc:
             code = exc.code
+        except TookTooLong:
+            if not still_going:
+                raise
+            code = None
     return code, out.getvalue(), err.getvalue()
 
 
@@ -239,9 +250,15 @@ def assert_clean_exit(code, err, command):
     assert code in (0, 2), (code, err)
     assert 'Traceback' not in err, err
     if code == 2:
-        lines = err.strip().splitlines()
+        lines = [line for line in err.strip().splitlines() if not PROGRESS_LINE.match(line)]
         assert len(lines) == 1 and lines[0].startswith('mtd'), err
         assert len(lines[0]) <= 1200, err
+
+
+#: A line of mtd's progress off a terminal (mtd_bringup.progress): at every tenth of the runs, and the heartbeat.
+PROGRESS_LINE = re.compile(r'^[\w/]+: \d+/\d+(, .+,)? after \d+ s(, eta \d+ s)?$')
+#: The sim fuzz test's heartbeat and how long it lets a run go on before it judges it by what it said.
+HEARTBEAT, JUDGED_AFTER = 1.0, 5
 
 
 HOSTILE = st.one_of(st.text(max_size=40), st.sampled_from(
@@ -252,8 +269,15 @@ SIM_FLAGS = st.sampled_from(['--scenario', '--case', '--algorithm', '--runs', '-
                              '--bag', '--json', '--nope', '-h'])
 
 
+@example(pairs=[('--warmup', '1000000')])     # issue 24: accepted, then minutes without a word
 @given(st.lists(st.tuples(SIM_FLAGS, HOSTILE), max_size=4))
 def test_fuzzed_sim_arguments_exit_0_or_2_with_one_line(tmp_path_factory, pairs):
+    """Exit 0 or 2 with one line; a run that is still going after JUDGED_AFTER s must have said how far it is.
+
+    Every limit (steps, warm-up, runs) allows runs of hours, as a user may
+    ask for them; what the command promises then is that it is never silent
+    for longer than its heartbeat (here HEARTBEAT s, 10 s as shipped).
+    """
     argv = ['sim']
     for flag, value in pairs:
         argv += [flag] if flag in ('--json', '-h') else [flag, value]
@@ -261,12 +285,19 @@ def test_fuzzed_sim_arguments_exit_0_or_2_with_one_line(tmp_path_factory, pairs)
         # a run that parses must stay small: a short run of a cheap algorithm, bags in a scratch folder
         argv += ['--steps', '3', '--warmup', '2', '--runs', '1', '--algorithm', 'random'] if not (
             {'--steps', '--runs', '--warmup', '--algorithm'} & set(argv)) else []
-    cwd = os.getcwd()
+    cwd, shipped = os.getcwd(), progress.HEARTBEAT
     os.chdir(tmp_path_factory.mktemp('cwd'))   # a fuzzed --bag or --scenario is a path relative to here
+    progress.HEARTBEAT = HEARTBEAT
     try:
-        code, _, err = run_cli(argv, seconds=60)
+        code, _, err = run_cli(argv, seconds=JUDGED_AFTER, still_going=True)
     finally:
         os.chdir(cwd)
+        progress.HEARTBEAT = shipped
+    if code is None:
+        lines = err.strip().splitlines()
+        assert 'Traceback' not in err and lines and all(PROGRESS_LINE.match(line) for line in lines), err
+        assert len(lines) >= 2, f'{len(lines)} progress line(s) in {JUDGED_AFTER} s: {err}'
+        return
     assert_clean_exit(code, err, 'sim')
 
 

@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -59,6 +60,27 @@ def test_progress_off_a_terminal_prints_a_line_at_every_tenth_of_long_work():
         for _ in range(5):
             bar.advance()
     assert short.getvalue() == ''
+
+
+def test_work_inside_one_item_prints_a_line_once_a_heartbeat_passed_without_one(monkeypatch):
+    import io
+
+    from mtd_bringup import progress
+    monkeypatch.setattr(progress, 'HEARTBEAT', 0.2)
+    stream = io.StringIO()
+    with progress.Progress(1, 'sim', stream=stream) as bar:
+        started = time.monotonic()
+        while time.monotonic() - started < 0.9:
+            bar.working('warm-up step 5/10')
+            time.sleep(0.01)
+    lines = stream.getvalue().splitlines()
+    assert 3 <= len(lines) <= 5, lines
+    assert all(line.startswith('sim: 0/1, warm-up step 5/10, after ') for line in lines), lines
+    quiet = io.StringIO()
+    with progress.Progress(1, 'sim', stream=quiet, enabled=False) as bar:
+        time.sleep(0.3)
+        bar.working('step 1/2')
+    assert quiet.getvalue() == ''
 
 
 def test_one_run_says_its_interval_needs_two_runs_instead_of_printing_nan():

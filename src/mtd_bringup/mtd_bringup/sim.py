@@ -67,7 +67,8 @@ def main(args):
                 recording = InProcessRecording(path, scenario, info)
             try:
                 result = run_once(scenario, args.case, args.algorithm, args.seed, run, args.steps, args.warmup,
-                                  on_step=recording.on_step if recording else None)
+                                  on_step=recording.on_step if recording else None,
+                                  progress=lambda phase, done, total: bar.working(f'{phase} {done}/{total}'))
             finally:
                 if recording is not None:
                     recording.close()

@@ -44,14 +44,20 @@ def make_agents(scenario, algorithm, seed, run):
             for i in range(scenario.n_sensors)]
 
 
-def warm_up(world, steps):
+#: Steps between two calls of a run's `progress(phase, done, total)`: often enough for a heartbeat, nothing beside a step.
+PROGRESS_EVERY = 10
+
+
+def warm_up(world, steps, progress=None):
     """Fill the area with targets: the world runs with the sensors held at their start positions.
 
     The algorithms are not called; measuring and deciding start together
     at step `steps`, from the scenario's start layout.
     """
     hold = np.zeros((world.scenario.n_sensors, 2))
-    for _ in range(steps):
+    for done in range(steps):
+        if progress is not None and done % PROGRESS_EVERY == 0:
+            progress('warm-up step', done, steps)
         world.advance(hold)
 
 
@@ -122,18 +128,20 @@ def transmit(messages):
 
 
 def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
-             keep_trails=False, on_step=None, track=None):
+             keep_trails=False, on_step=None, track=None, progress=None):
     """One run; `on_step(snapshot, commands, messages)` sees every measured step.
 
     `track`: this run's targets from `target_track` (of the same scenario),
     which gives the same run without stepping the targets again.
+    `progress(phase, done, total)`: called every PROGRESS_EVERY steps of the
+    warm-up and of the measured steps, so a long run can say how far it is.
     """
     check_algorithm(scenario, algorithm)
     steps = scenario.steps if steps is None else steps
     warmup = scenario.warmup if warmup is None else warmup
     if track is None:
         world = World(scenario, case, world_rng(seed, run))
-        warm_up(world, warmup)
+        warm_up(world, warmup, progress)
     else:
         mine = (targets_fingerprint(scenario), case, int(seed), int(run), warmup, steps)
         theirs = (track.scenario, track.case, track.seed, track.run, track.first, track.steps)
@@ -148,6 +156,8 @@ def run_once(scenario, case, algorithm, seed, run=0, steps=None, warmup=None,
     inbox = []
     snap = None
     for m in range(steps):
+        if progress is not None and m % PROGRESS_EVERY == 0:
+            progress('step', m, steps)
         snap = world.observe()
         commands = np.zeros((n, 2))
         outbox = []

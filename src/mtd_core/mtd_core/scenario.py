@@ -446,7 +446,15 @@ def _obstacles(source, spec, area, sensors):
                         high=area / 2)
     if lo > hi:
         _fail(source, 'obstacles.min_length', f'{lo} exceeds max_length {hi}')
-    return random_obstacles(count, seed, area, lo, hi, clearance, sensors)
+    segments = random_obstacles(count, seed, area, lo, hi, clearance, sensors)
+    if len(segments) < count:
+        _fail(source, 'obstacles', f'could not place {count} obstacles with clearance {clearance} '
+                                   f'in {_obstacle_draws(count)} draws')
+    return segments
+
+
+def _obstacle_draws(count):
+    return min(10000 * max(count, 1), MAX_OBSTACLE_DRAWS)
 
 
 def random_obstacles(count, seed, area, min_length, max_length, clearance, sensors):
@@ -455,11 +463,12 @@ def random_obstacles(count, seed, area, min_length, max_length, clearance, senso
     Drawn from their own seed so that one scenario is one environment for
     every run and algorithm. A draw is rejected if it leaves the area, comes
     within `clearance` of a sensor's start, the walls or another obstacle.
+    Fewer than `count` segments when the draws run out; the caller names the file.
     """
     rng = np.random.default_rng(seed)
     points = np.array(sensors, dtype=float)
     segments = np.zeros((0, 4))
-    for _ in range(min(10000 * max(count, 1), MAX_OBSTACLE_DRAWS)):
+    for _ in range(_obstacle_draws(count)):
         if len(segments) == count:
             break
         length = rng.uniform(min_length, max_length)
@@ -475,9 +484,6 @@ def random_obstacles(count, seed, area, min_length, max_length, clearance, senso
         if len(segments) and _segment_gap(seg[0], segments) < clearance:
             continue
         segments = np.vstack([segments, seg])
-    if len(segments) < count:
-        raise ScenarioError(f'obstacles: could not place {count} obstacles with clearance {clearance} '
-                            f'in {min(10000 * max(count, 1), MAX_OBSTACLE_DRAWS)} draws')
     return segments
 
 
