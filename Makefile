@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMPS := $(VENV)/.stamps
 PKG_FILES := $(wildcard src/*/package.xml src/*/setup.py src/*/setup.cfg)
 
-.PHONY: setup run test lint bench experiments clean
+.PHONY: setup run test lint fuzz bench experiments clean
 
 setup: $(STAMPS)/mtd $(STAMPS)/colcon $(STAMPS)/iproute2 $(STAMPS)/chromium
 
@@ -68,6 +68,14 @@ test: setup
 
 lint: setup
 	$(BIN)/ruff check .
+
+# The fuzz tests with the nightly profile (thousands of fresh examples a property), within FUZZ_BUDGET seconds
+# shared among the properties (tests/fuzz_budget.py), at the lowest priority; one line a property at the end:
+# examples run, failing, seconds.
+FUZZ_BUDGET ?= 1800
+fuzz: setup
+	MTD_FUZZ_BUDGET=$(FUZZ_BUDGET) HYPOTHESIS_PROFILE=nightly PYTHONPATH=tests nice -n 19 \
+		$(BIN)/python -m pytest -q -p fuzz_budget tests/test_fuzz.py
 
 bench: setup
 	$(BIN)/python benchmarks/engine_speed.py

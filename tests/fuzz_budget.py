@@ -1,0 +1,79 @@
+"""`make fuzz`: the Hypothesis properties within a time budget, and what each of them tried.
+
+A pytest plugin (`-p fuzz_budget`, with tests/ on PYTHONPATH). MTD_FUZZ_BUDGET
+seconds are shared among the property tests in the order they run: each gets an
+equal part of what is left, so one that finishes early leaves its time to the
+next. Once a test's part is spent, the draws Hypothesis still makes are passed
+without running the test, and the summary says so (cut short, examples run). A
+test that has failed is never cut: its shrinking and the replay of the failure
+run to the end. The summary has one line per property: the examples run, the
+failing ones among them (shrinking included), the seconds and the outcome.
+"""
+
+import os
+import time
+
+import pytest
+
+_RESULTS = []
+_STATE = {'left': None, 'tests': 0}
+
+
+def pytest_collection_finish(session):
+    _STATE['tests'] = sum(1 for item in session.items if _is_property(item))
+    _STATE['left'] = float(os.environ.get('MTD_FUZZ_BUDGET', '1800'))
+
+
+def _is_property(item):
+    return hasattr(getattr(item, 'obj', None), 'hypothesis')
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    if not _is_property(item):
+        yield
+        return
+    share = _STATE['left'] / max(_STATE['tests'], 1)
+    started = time.monotonic()
+    result = {'test': item.name, 'run': 0, 'failing': 0, 'not_run': 0, 'share': share, 'outcome': 'passed'}
+    hypothesis = item.obj.hypothesis
+    inner = hypothesis.inner_test
+
+    def budgeted(*args, **kwargs):
+        if time.monotonic() - started > share and not result['failing']:
+            result['not_run'] += 1
+            return None
+        result['run'] += 1
+        try:
+            return inner(*args, **kwargs)
+        except BaseException:
+            result['failing'] += 1
+            raise
+
+    hypothesis.inner_test = budgeted
+    try:
+        outcome = yield
+    finally:
+        hypothesis.inner_test = inner
+        result['seconds'] = time.monotonic() - started
+        _STATE['left'] = max(_STATE['left'] - result['seconds'], 0.0)
+        _STATE['tests'] -= 1
+        _RESULTS.append(result)
+    if outcome.excinfo is not None:
+        result['outcome'] = 'FAILED'
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not _RESULTS:
+        return
+    write = terminalreporter.write_line
+    write('')
+    write(f'fuzz: {len(_RESULTS)} properties, budget {os.environ.get("MTD_FUZZ_BUDGET", "1800")} s, '
+          f'profile {os.environ.get("HYPOTHESIS_PROFILE", "bounded")}')
+    write(f'{"property":<72} {"run":>6} {"failing":>7} {"seconds":>8} {"share s":>8}  outcome')
+    for r in _RESULTS:
+        cut = f', cut short ({r["not_run"]} draws not run)' if r['not_run'] else ''
+        write(f'{r["test"][:72]:<72} {r["run"]:>6} {r["failing"]:>7} {r["seconds"]:>8.1f} {r["share"]:>8.0f}  '
+              f'{r["outcome"]}{cut}')
+    write(f'{"all":<72} {sum(r["run"] for r in _RESULTS):>6} {sum(r["failing"] for r in _RESULTS):>7} '
+          f'{sum(r["seconds"] for r in _RESULTS):>8.1f}')
