@@ -8,11 +8,13 @@ a run split over hosts names its domain and how its nodes find each other
 (`Discovery`) instead.
 """
 
+import contextlib
 import ctypes
 import dataclasses
 import fcntl
 import ipaddress
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -248,8 +250,66 @@ def _signal_group(proc, sig):
 
 
 def clean_shared_memory(env):
-    """Killed Fast DDS participants leave segments in /dev/shm; `fastdds shm clean` removes them."""
+    """Killed Fast DDS participants leave files in /dev/shm: `fastdds shm clean` removes their segments,
+    `remove_port_files` the port files of the run's domain, which shm clean keeps."""
     fastdds = Path(sys.prefix) / 'bin' / 'fastdds'
     if fastdds.exists():
         subprocess.run([str(fastdds), 'shm', 'clean'], env=env, stdout=subprocess.DEVNULL,
                        stderr=subprocess.DEVNULL, timeout=30, check=False)
+    domain = env.get('ROS_DOMAIN_ID', '')
+    if domain.isdigit():
+        remove_port_files(int(domain))
+
+
+SHM = Path('/dev/shm')
+#: Fast DDS's ports: 7400 + 250 * domain, then the domain's participants' (its shared-memory ports are the same numbers).
+PORT_BASE, PORT_DOMAIN_GAIN = 7400, 250
+_PORT_FILE = re.compile(r'(?:sem\.)?fastrtps_port(\d+)(?:_el|_mutex)?')
+
+
+def remove_port_files(domain_id):
+    """Remove the shared-memory port files of `domain_id` that no live process maps any more.
+
+    A participant killed with SIGKILL leaves its port (a 52 KB ring buffer),
+    the port's lock file and its named mutex; `fastdds shm clean` removes the
+    segments but keeps these, so every killed run would leave about 20 files
+    in its domain. A port that some live process still maps (a run on the
+    same domain, a stranger in it) is left alone.
+    """
+    low = PORT_BASE + PORT_DOMAIN_GAIN * domain_id
+    try:
+        names = os.listdir(SHM)
+    except OSError:
+        return
+    ports = {}
+    for name in names:
+        match = _PORT_FILE.fullmatch(name)
+        if match and low <= int(match.group(1)) < low + PORT_DOMAIN_GAIN:
+            ports.setdefault(int(match.group(1)), []).append(name)
+    if not ports:
+        return
+    mapped = mapped_shm()
+    for port, files in ports.items():
+        if not any(name in mapped for name in files):
+            for name in files:
+                with contextlib.suppress(OSError):
+                    (SHM / name).unlink()
+
+
+def mapped_shm():
+    """The /dev/shm names any process this user may read maps or holds open."""
+    held = set()
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        with contextlib.suppress(OSError):
+            for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+                if '/dev/shm/' in line:
+                    held.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0])
+        with contextlib.suppress(OSError):
+            for fd in os.listdir(f'/proc/{pid}/fd'):
+                with contextlib.suppress(OSError):
+                    target = os.readlink(f'/proc/{pid}/fd/{fd}')
+                    if target.startswith('/dev/shm/'):
+                        held.add(target[len('/dev/shm/'):])
+    return held
