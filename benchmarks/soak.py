@@ -2,7 +2,7 @@
 them, optional CPU hogs and faults; how each run ended, what it left behind, the long run's memory and rate.
 
     .venv/bin/python benchmarks/soak.py [--launches 200] [--steps 300] [--seeds 1 2 3] [--long-steps 100000]
-                                        [--hogs 2] [--faults] [--out out/soak] [--quick]
+                                        [--hogs 2] [--faults] [--minutes M] [--out out/soak] [--quick]
 
 Each launch is the real command line (`mtd launch --json`, a bag, its own
 leased ROS domain), run to its end; its outcome is its exit code: 0 whole,
@@ -277,17 +277,20 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
         if fault:
             row['fault_step'] = log.get('fault_step', 'never')
         time.sleep(0.5)
-        # What the run left, while this process's reader still holds its own port files and sockets (not counted)
         leftovers = processes_with_token(token)
         row['leftover_procs'] = len(leftovers)
         for p in leftovers:         # the soak goes on without them, but they are counted above
             with contextlib.suppress(psutil.Error):
                 p.kill()
-        row['leftover_ports'] = len(domain_ports(lease.domain_id))
+        row['leftover_ports'] = len(domain_ports(lease.domain_id))      # this process's reader's own not counted
+        if reader is not None:
+            # A participant that talked to the killed nodes may map their port files past the launcher's clean-up:
+            # the files are counted once the reader (a viewer, for a user) is gone, then removed for the next run.
+            reader.close()
+            time.sleep(0.5)
         left = fastdds_left(shm_before, shm_since, lease.domain_id)
         if reader is not None:
-            reader.close()
-            remove_port_files(lease.domain_id)    # the reader's own, when a killed node kept them from going
+            remove_port_files(lease.domain_id)
     row['leftover_shm'] = len(left)
     row['shm_files'] = len(shm_files())
     row['shm_left'] = ' '.join(left[:6])
@@ -439,17 +442,22 @@ def soak(args):
                 long_thread = threading.Thread(target=lambda: long_row.update(launch(
                     long_spec, work, 300 + args.long_steps, sampler=long_sampler(samples, stop))), daemon=True)
                 long_thread.start()
-            for i, spec in enumerate(specs):
-                if i == at:
-                    for fault_spec in fault_specs:
-                        rows.append(launch(fault_spec, work, 600, fault=fault_spec['kind']))
-                        print_progress(rows[-1], flush=True)
-                rows.append(launch(spec, work, 300))
-                print_progress(rows[-1], flush=True)
-            if at >= len(specs):
+            t0 = time.monotonic()
+
+            def run_faults():
                 for fault_spec in fault_specs:
                     rows.append(launch(fault_spec, work, 600, fault=fault_spec['kind']))
                     print_progress(rows[-1], flush=True)
+                fault_specs.clear()
+            for i, spec in enumerate(specs):
+                if args.minutes and time.monotonic() - t0 > args.minutes * 60:
+                    print(f'soak: --minutes {args.minutes} spent: {i} of {len(specs)} short launches ran', flush=True)
+                    break
+                if i == at:
+                    run_faults()
+                rows.append(launch(spec, work, 300))
+                print_progress(rows[-1], flush=True)
+            run_faults()
             if long_thread is not None:
                 long_thread.join()
                 rows.append(long_row)
@@ -531,6 +539,7 @@ def main():
     parser.add_argument('--hogs', type=int, default=0, help='busy-loop processes beside the soak')
     parser.add_argument('--faults', action='store_true', help='four fault launches a third of the way in')
     parser.add_argument('--fault-steps', type=int, default=250)
+    parser.add_argument('--minutes', type=float, default=0, help='start no short launch after this many minutes')
     parser.add_argument('--out', default='out/soak')
     parser.add_argument('--quick', action='store_true', help='2 short launches (parker, random), a 400-step long one, 1 hog')
     args = parser.parse_args()
