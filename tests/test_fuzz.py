@@ -47,17 +47,24 @@ class TookTooLong(AssertionError):
 
 
 @contextlib.contextmanager
-def time_limit(seconds):
-    """Fail instead of hanging: SIGALRM raises in the test's thread after `seconds`."""
+def time_limit(seconds, cpu=False):
+    """Fail instead of hanging: a signal raises in the test's thread after `seconds` of wall time, or of CPU time.
+
+    CPU time (ITIMER_VIRTUAL) judges how much work a call did whatever the
+    machine's load: at nice 19 beside busy jobs, 5 s of wall time can be a
+    few hundred milliseconds of work.
+    """
+    timer, sig = (signal.ITIMER_VIRTUAL, signal.SIGVTALRM) if cpu else (signal.ITIMER_REAL, signal.SIGALRM)
+
     def expired(signum, frame):
-        raise TookTooLong(f'took longer than {seconds} s')
-    old = signal.signal(signal.SIGALRM, expired)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+        raise TookTooLong(f'took longer than {seconds} s{" of CPU" if cpu else ""}')
+    old = signal.signal(sig, expired)
+    signal.setitimer(timer, seconds)
     try:
         yield
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        signal.setitimer(timer, 0)
+        signal.signal(sig, old)
 
 
 def one_line_error(text, source=''):
@@ -230,17 +237,22 @@ def test_an_impossible_random_layout_is_refused_in_bounded_time():
 
 # --- CLI argument lists ----------------------------------------------------------------
 
-def run_cli(argv, seconds=60, still_going=False):
-    """cli.main in this process: (exit code, stdout, stderr); code None if `still_going` and `seconds` ran out."""
+def run_cli(argv, seconds=60, judge_after=None):
+    """cli.main in this process: (exit code, stdout, stderr).
+
+    With `judge_after`, a call still going after that many seconds of CPU
+    is stopped and given code None, for the caller to judge by what it said.
+    """
     out, err = io.StringIO(), io.StringIO()
+    judge = time_limit(judge_after, cpu=True) if judge_after else contextlib.nullcontext()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            with time_limit(seconds):
+            with time_limit(seconds), judge:
                 code = cli.main(argv)
         except SystemExit as exc:
             code = exc.code
-        except TookTooLong:
-            if not still_going:
+        except TookTooLong as exc:
+            if not judge_after or 'CPU' not in str(exc):
                 raise
             code = None
     return code, out.getvalue(), err.getvalue()
@@ -257,8 +269,9 @@ def assert_clean_exit(code, err, command):
 
 #: A line of mtd's progress off a terminal (mtd_bringup.progress): at every tenth of the runs, and the heartbeat.
 PROGRESS_LINE = re.compile(r'^[\w/]+: \d+/\d+(, .+,)? after \d+ s(, eta \d+ s)?$')
-#: The sim fuzz test's heartbeat and how long it lets a run go on before it judges it by what it said.
-HEARTBEAT, JUDGED_AFTER = 1.0, 5
+#: The sim fuzz test's heartbeat (wall seconds) and the CPU seconds it lets a run work before it judges it by what
+#: it said; the wall-time limit only catches a hang.
+HEARTBEAT, JUDGED_AFTER, HANG = 1.0, 5, 300
 
 
 HOSTILE = st.one_of(st.text(max_size=40), st.sampled_from(
@@ -270,9 +283,10 @@ SIM_FLAGS = st.sampled_from(['--scenario', '--case', '--algorithm', '--runs', '-
 
 
 @example(pairs=[('--warmup', '1000000')])     # issue 24: accepted, then minutes without a word
+@example(pairs=[('--scenario', '0')])          # nightly: judged by wall time at nice 19, a starved refusal "hung"
 @given(st.lists(st.tuples(SIM_FLAGS, HOSTILE), max_size=4))
 def test_fuzzed_sim_arguments_exit_0_or_2_with_one_line(tmp_path_factory, pairs):
-    """Exit 0 or 2 with one line; a run that is still going after JUDGED_AFTER s must have said how far it is.
+    """Exit 0 or 2 with one line; a run still going after JUDGED_AFTER s of CPU must have said how far it is.
 
     Every limit (steps, warm-up, runs) allows runs of hours, as a user may
     ask for them; what the command promises then is that it is never silent
@@ -289,14 +303,14 @@ def test_fuzzed_sim_arguments_exit_0_or_2_with_one_line(tmp_path_factory, pairs)
     os.chdir(tmp_path_factory.mktemp('cwd'))   # a fuzzed --bag or --scenario is a path relative to here
     progress.HEARTBEAT = HEARTBEAT
     try:
-        code, _, err = run_cli(argv, seconds=JUDGED_AFTER, still_going=True)
+        code, _, err = run_cli(argv, seconds=HANG, judge_after=JUDGED_AFTER)
     finally:
         os.chdir(cwd)
         progress.HEARTBEAT = shipped
     if code is None:
         lines = err.strip().splitlines()
         assert 'Traceback' not in err and lines and all(PROGRESS_LINE.match(line) for line in lines), err
-        assert len(lines) >= 2, f'{len(lines)} progress line(s) in {JUDGED_AFTER} s: {err}'
+        assert len(lines) >= 2, f'{len(lines)} progress line(s) in {JUDGED_AFTER} s of CPU: {err}'
         return
     assert_clean_exit(code, err, 'sim')
 
