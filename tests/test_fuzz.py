@@ -47,24 +47,29 @@ class TookTooLong(AssertionError):
 
 
 @contextlib.contextmanager
-def time_limit(seconds, cpu=False):
-    """Fail instead of hanging: a signal raises in the test's thread after `seconds` of wall time, or of CPU time.
+def time_limit(seconds, wall=None):
+    """Fail instead of hanging: raise in the test's thread after `seconds` of CPU time or `wall` seconds of wall time.
 
-    CPU time (ITIMER_VIRTUAL) judges how much work a call did whatever the
-    machine's load: at nice 19 beside busy jobs, 5 s of wall time can be a
-    few hundred milliseconds of work.
+    The work a call does is judged in CPU time (ITIMER_PROF), whatever the
+    machine's load: at nice 19 beside busy jobs, a minute of wall time can
+    be a few seconds of work. The wall-clock limit (default ten times as
+    long, at least 300 s) catches a call that waits forever.
     """
-    timer, sig = (signal.ITIMER_VIRTUAL, signal.SIGVTALRM) if cpu else (signal.ITIMER_REAL, signal.SIGALRM)
+    wall = wall or max(10 * seconds, 300)
 
     def expired(signum, frame):
-        raise TookTooLong(f'took longer than {seconds} s{" of CPU" if cpu else ""}')
-    old = signal.signal(sig, expired)
-    signal.setitimer(timer, seconds)
+        raise TookTooLong(f'took longer than {seconds} s of CPU' if signum == signal.SIGPROF
+                          else f'took longer than {wall} s of wall time')
+    old = {sig: signal.signal(sig, expired) for sig in (signal.SIGPROF, signal.SIGALRM)}
+    signal.setitimer(signal.ITIMER_PROF, seconds)
+    signal.setitimer(signal.ITIMER_REAL, wall)
     try:
         yield
     finally:
-        signal.setitimer(timer, 0)
-        signal.signal(sig, old)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def one_line_error(text, source=''):
@@ -229,30 +234,29 @@ def test_long_values_are_cut_in_messages():
 def test_an_impossible_random_layout_is_refused_in_bounded_time():
     data = yaml.safe_load(STANDARD)
     data['obstacles'].update(count=50, clearance=60.0)
-    started = time.monotonic()
+    started = time.process_time()          # the work, not the wall time a loaded machine gives it
     with pytest.raises(ScenarioError, match="^fuzz.yaml: field 'obstacles': could not place 50 obstacles"):
         parse_scenario(yaml.safe_dump(data), 'fuzz.yaml')
-    assert time.monotonic() - started < 10
+    assert time.process_time() - started < 10
 
 
 # --- CLI argument lists ----------------------------------------------------------------
 
-def run_cli(argv, seconds=60, judge_after=None):
-    """cli.main in this process: (exit code, stdout, stderr).
+def run_cli(argv, seconds=60, judged=False):
+    """cli.main in this process: (exit code, stdout, stderr), within `seconds` of CPU.
 
-    With `judge_after`, a call still going after that many seconds of CPU
-    is stopped and given code None, for the caller to judge by what it said.
+    `judged`: a call that spends them is stopped and given code None, for
+    the caller to judge by what it said.
     """
     out, err = io.StringIO(), io.StringIO()
-    judge = time_limit(judge_after, cpu=True) if judge_after else contextlib.nullcontext()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            with time_limit(seconds), judge:
+            with time_limit(seconds):
                 code = cli.main(argv)
         except SystemExit as exc:
             code = exc.code
         except TookTooLong as exc:
-            if not judge_after or 'CPU' not in str(exc):
+            if not judged or 'CPU' not in str(exc):
                 raise
             code = None
     return code, out.getvalue(), err.getvalue()
@@ -270,8 +274,8 @@ def assert_clean_exit(code, err, command):
 #: A line of mtd's progress off a terminal (mtd_bringup.progress): at every tenth of the runs, and the heartbeat.
 PROGRESS_LINE = re.compile(r'^[\w/]+: \d+/\d+(, .+,)? after \d+ s(, eta \d+ s)?$')
 #: The sim fuzz test's heartbeat (wall seconds) and the CPU seconds it lets a run work before it judges it by what
-#: it said; the wall-time limit only catches a hang.
-HEARTBEAT, JUDGED_AFTER, HANG = 1.0, 5, 300
+#: it said.
+HEARTBEAT, JUDGED_AFTER = 1.0, 5
 
 
 HOSTILE = st.one_of(st.text(max_size=40), st.sampled_from(
@@ -303,7 +307,7 @@ def test_fuzzed_sim_arguments_exit_0_or_2_with_one_line(tmp_path_factory, pairs)
     os.chdir(tmp_path_factory.mktemp('cwd'))   # a fuzzed --bag or --scenario is a path relative to here
     progress.HEARTBEAT = HEARTBEAT
     try:
-        code, _, err = run_cli(argv, seconds=HANG, judge_after=JUDGED_AFTER)
+        code, _, err = run_cli(argv, seconds=JUDGED_AFTER, judged=True)
     finally:
         os.chdir(cwd)
         progress.HEARTBEAT = shipped

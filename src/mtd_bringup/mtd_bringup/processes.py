@@ -251,11 +251,16 @@ def _signal_group(proc, sig):
 
 def clean_shared_memory(env):
     """Killed Fast DDS participants leave files in /dev/shm: `fastdds shm clean` removes their segments,
-    `remove_port_files` the port files of the run's domain, which shm clean keeps."""
+    `remove_port_files` the port files of the run's domain, which shm clean keeps.
+
+    Best effort: on a starved machine shm clean can outlast its 30 s (seen at nice 19 beside load
+    average 30); it is killed and the run's end goes on, the next clean-up sweeps what it left.
+    """
     fastdds = Path(sys.prefix) / 'bin' / 'fastdds'
     if fastdds.exists():
-        subprocess.run([str(fastdds), 'shm', 'clean'], env=env, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL, timeout=30, check=False)
+        with contextlib.suppress(subprocess.TimeoutExpired, OSError):
+            subprocess.run([str(fastdds), 'shm', 'clean'], env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, timeout=30, check=False)
     domain = env.get('ROS_DOMAIN_ID', '')
     if domain.isdigit():
         remove_port_files(int(domain))
