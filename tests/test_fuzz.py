@@ -245,7 +245,8 @@ def test_an_impossible_random_layout_is_refused_in_bounded_time():
 def run_cli(argv, seconds=60, judged=False):
     """cli.main in this process: (exit code, stdout, stderr), within `seconds` of CPU.
 
-    `judged`: a call that spends them is stopped and given code None, for
+    `judged`: a call that spends them, or the wall-clock limit (a machine so
+    loaded that it gets almost no CPU), is stopped and given code None, for
     the caller to judge by what it said.
     """
     out, err = io.StringIO(), io.StringIO()
@@ -255,8 +256,8 @@ def run_cli(argv, seconds=60, judged=False):
                 code = cli.main(argv)
         except SystemExit as exc:
             code = exc.code
-        except TookTooLong as exc:
-            if not judged or 'CPU' not in str(exc):
+        except TookTooLong:
+            if not judged:
                 raise
             code = None
     return code, out.getvalue(), err.getvalue()
@@ -288,6 +289,7 @@ SIM_FLAGS = st.sampled_from(['--scenario', '--case', '--algorithm', '--runs', '-
 
 @example(pairs=[('--warmup', '1000000')])     # issue 24: accepted, then minutes without a word
 @example(pairs=[('--scenario', '0')])          # nightly: judged by wall time at nice 19, a starved refusal "hung"
+@example(pairs=[('--runs', '7')])              # nightly: 7 runs of 1000 steps got under 5 s of CPU in 300 s of wall
 @given(st.lists(st.tuples(SIM_FLAGS, HOSTILE), max_size=4))
 def test_fuzzed_sim_arguments_exit_0_or_2_with_one_line(tmp_path_factory, pairs):
     """Exit 0 or 2 with one line; a run still going after JUDGED_AFTER s of CPU must have said how far it is.
