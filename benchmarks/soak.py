@@ -473,8 +473,9 @@ def soak(args):
     nodes = sorted({k for row in samples for k in row if k.startswith('mtd_')})
     write_csv(out / 'long.csv', samples, ['t_s', 'step', 'steps_s', *nodes])
     if samples:
+        shorts = sum(r['kind'] == 'short' for r in rows)
         plot(samples, out / 'soak.png', f'long launch: {args.long_algorithm}/{args.long_case}, {args.long_steps} steps, '
-                                        f'{args.hogs} CPU hogs, beside {len(specs)} short launches; {started}')
+                                        f'{args.hogs} CPU hogs, beside {shorts} short launches; {started}')
     print()
     print_rows(rows, ['run', 'kind', 'algorithm', 'case', 'seed', 'exit', 'outcome', 'equals_sim', 'wall_s',
                       'fault_step', 'bag_report', 'leftover_procs', 'leftover_ports', 'leftover_shm', 'held'])
