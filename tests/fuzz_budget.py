@@ -14,6 +14,7 @@ import os
 import time
 
 import pytest
+from hypothesis.errors import StopTest, UnsatisfiedAssumption
 
 _RESULTS = []
 _STATE = {'left': None, 'tests': 0}
@@ -46,6 +47,8 @@ def pytest_runtest_call(item):
         result['run'] += 1
         try:
             return inner(*args, **kwargs)
+        except (StopTest, UnsatisfiedAssumption):    # Hypothesis's own control flow: a draw ran out, not a failure
+            raise
         except BaseException:
             result['failing'] += 1
             raise
