@@ -95,7 +95,7 @@ RANGES = {
 }
 RANGES['local'] = {k: RANGES['parker'][k] for k in Local.defaults}
 RANGES['sj']['memory'] = (0.0, 1e6)
-#: The values a text parameter may take.
+#: The values a text parameter may take, where it names a choice (any other text parameter is a free text: a file name).
 CHOICES = {'sj': {'urgency': ('surplus', 'ratio'), 'remember': ('max', 'seen')}}
 #: Parker's cut-offs are the corners of piecewise-linear profiles: each at most the next.
 ORDERED = {'parker': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2')), 'local': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2'))}
@@ -123,8 +123,8 @@ def check_algorithm_params(algorithms, area=None, fov=None, sensor_speed=None, n
             if not isinstance(key, str) or key not in defaults:
                 raise ParameterError(field, f'unknown parameter (known: {", ".join(sorted(defaults)) or "none"})')
             ranges = RANGES.get(name) or getattr(REGISTRY[name], 'ranges', {})
-            if isinstance(defaults[key], str):
-                allowed = CHOICES.get(name, {}).get(key, ())
+            allowed = CHOICES.get(name, {}).get(key)
+            if allowed is not None:
                 if value not in allowed:
                     raise ParameterError(field, f'must be one of {", ".join(allowed)}, got {short(value)}')
                 continue
