@@ -18,6 +18,7 @@ from mtd_core.scenario import load_scenario
 from mtd_interfaces import auth
 
 STEPS, WARMUP, SEED = 150, 30, 4
+CUT_STEPS = 10000            # the cut-off test's run: still under way 25 s in, on a fast host
 RUN = ['--algorithm', 'sj', '--case', 'unknown', '--warmup', str(WARMUP), '--seed', str(SEED)]
 
 
@@ -85,7 +86,9 @@ def test_two_subnets_through_a_router_with_the_discovery_server_equal_the_in_pro
 def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every_process_exits(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
     with netns.Network(3) as net:
-        procs = _three_hosts(net, key, domain, 'subnet', '--agent-timeout', '2.0', steps=2000)
+        # Long enough to be under way at the cut on a fast host: at 2000 steps the compiled kernels' lockstep
+        # had finished the run before it (exit 0, no cut at all).
+        procs = _three_hosts(net, key, domain, 'subnet', '--agent-timeout', '2.0', steps=CUT_STEPS)
         time.sleep(15)                  # the nodes have started (a few seconds) and the run is under way
         net.hosts[2].link(False)
         time.sleep(10)                  # > agent_timeout (2 s) and > the agents' silent-world limit (6 s)
@@ -105,7 +108,7 @@ def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every
     # The healthy agents' traffic is metered exactly: one peer message and one command a step each.
     metered = {(row['class'], row['sender']): row['messages'] for row in result['bandwidth'][0]}
     for sensor in range(3):
-        assert metered[('agent-to-agent', sensor)] == metered[('agent-to-world', sensor)] == 2000, metered
+        assert metered[('agent-to-agent', sensor)] == metered[('agent-to-world', sensor)] == CUT_STEPS, metered
     assert c_code == 1 and ('no word from the world' in c_err or 'declared sensor' in c_err), c_err
 
 
