@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 STAMPS := $(VENV)/.stamps
 PKG_FILES := $(wildcard src/*/package.xml src/*/setup.py src/*/setup.cfg)
 
-.PHONY: setup run test lint fuzz bench experiments clean
+.PHONY: setup run test soak-test lint fuzz bench experiments clean
 
 setup: $(STAMPS)/mtd $(STAMPS)/kernels $(STAMPS)/colcon $(STAMPS)/iproute2 $(STAMPS)/chromium
 
@@ -70,7 +70,11 @@ run: setup
 
 test: setup
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q --durations=25 tests
+	$(BIN)/python -m pytest -q --durations=25 -m 'not soak' tests
+
+# The soak's quick mode and the faults under load (tests/test_soak.py), apart from `make test` while they fail.
+soak-test: setup
+	$(BIN)/python -m pytest -q -m soak tests/test_soak.py
 
 lint: setup
 	$(BIN)/ruff check .

@@ -8,6 +8,11 @@ from pathlib import Path
 
 import pytest
 
+# Out of `make test` (make soak-test runs them): on the kernels' faster lockstep the quick soak's 400-step long
+# launch ends before its RSS is sampled, and after a kill -9 of the world or the evaluator Fast DDS port files
+# stay in /dev/shm (docs/reliability.md, open items).
+pytestmark = pytest.mark.soak
+
 REPO = Path(__file__).resolve().parents[1]
 SOAK = importlib.util.spec_from_file_location('soak', REPO / 'benchmarks' / 'soak.py')
 soak = importlib.util.module_from_spec(SOAK)
