@@ -130,12 +130,6 @@ class TargetModel:
     def shape(self):
         return self.expected.shape
 
-    def cell_of(self, points):
-        """(N, 2) int density-cell indices of points (clipped to the grid)."""
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
-        idx = np.floor(points / self.density_cell).astype(np.int64)
-        return np.minimum(np.maximum(idx, 0), np.array(self.shape) - 1)
-
 
 def _grid(area, step):
     n = max(1, int(math.ceil(area / step - 1e-9)))
