@@ -6,9 +6,10 @@ slice; windows, and the paths planned on static values alone, are kept in
 caches because sensors come back to the same nodes. The FOV square
 separates into an x and a y interval, so what the nodes of a window see of
 a block of density cells is a small matrix product (`seen_value`), and the
-cells higher-priority sensors see are one scatter (`covered_cells`). None of
-this changes what is computed, only how fast: the paper's steps are in
-krishna.py.
+cells higher-priority sensors see are one scatter (`covered_cells`). The
+loops of a decision over the window's nodes and the seen targets are
+compiled kernels (the end of this module). None of this changes what is
+computed, only how fast: the paper's steps are in krishna.py.
 """
 
 import dataclasses
