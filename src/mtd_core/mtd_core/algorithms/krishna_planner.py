@@ -244,6 +244,12 @@ def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, 
 
 
 @njit
+def density_cell_of(coordinate, density_cell, n):
+    """The density cell a coordinate falls in along one axis, clipped to the n cells of the grid."""
+    return min(max(int(np.floor(coordinate / density_cell)), 0), n - 1)
+
+
+@njit
 def straight_paths(targets, horizon, segments, near_obstacle, density_cell):
     """(T, N, 2) targets (N, 5) moved t = 1..T steps along their velocity, and (N,) bool: the target is in a
     density cell near an obstacle (near_obstacle) and its line meets one within T steps (it bounces)."""
@@ -256,8 +262,7 @@ def straight_paths(targets, horizon, segments, near_obstacle, density_cell):
         for t in range(horizon):
             path[t, k, 0] = x + (t + 1) * vx
             path[t, k, 1] = y + (t + 1) * vy
-        i = min(max(int(np.floor(x / density_cell)), 0), nx - 1)
-        j = min(max(int(np.floor(y / density_cell)), 0), ny - 1)
+        i, j = density_cell_of(x, density_cell, nx), density_cell_of(y, density_cell, ny)
         if near_obstacle[i, j] and segments.shape[0]:
             bounces[k] = first_cross(x, y, path[horizon - 1, k, 0], path[horizon - 1, k, 1], segments) >= 0
     return path, bounces
@@ -302,8 +307,8 @@ def cover_weights(path, alive, covered, x0, y0, density_cell, nx, ny, penalty):
     weight = np.empty((T, N))
     for t in range(T):
         for k in range(N):
-            i = min(max(int(np.floor(path[t, k, 0] / density_cell)), 0), nx - 1) - x0
-            j = min(max(int(np.floor(path[t, k, 1] / density_cell)), 0), ny - 1) - y0
+            i = density_cell_of(path[t, k, 0], density_cell, nx) - x0
+            j = density_cell_of(path[t, k, 1], density_cell, ny) - y0
             share = covered[t, i, j] if 0 <= i < cx and 0 <= j < cy else 0.0
             weight[t, k] = (1.0 if alive[t, k] else 0.0) * (1.0 - penalty * share)
     return weight
