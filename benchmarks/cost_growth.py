@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+from tables import markdown
 
 from mtd_core.scenario import load_scenario, parse_scenario, scenario_yaml
 from mtd_interfaces import topics
@@ -155,16 +156,19 @@ def slope(rows, k):
 
 
 def table(rows):
-    head = (f'{"sweep":<8} {"sensors":>7} {"lambda":>7} {"engine":<12} {"K":>3} {"procs":>5} {"steps/s":>8} '
-            f'{"RSS MiB":>8} {"a2a B/step":>11} {"all B/step":>11} {"targets":>8} {"= sim":>5}')
-    lines = [head, '-' * len(head)]
+    """The rows as a Markdown table; each distributed row's steps/s also over its point's in-process run's."""
+    inprocess = {(r['sweep'], r['sensors'], r['lambda']): r['steps_per_s'] for r in rows if r['engine'] == 'in-process'}
+    out = []
     for r in rows:
         equal = '' if r['equal_to_sim'] is None else 'yes' if r['equal_to_sim'] else 'NO'
-        lines.append(f'{r["sweep"]:<8} {r["sensors"]:>7} {r["lambda"]:>7g} {r["engine"]:<12} {r["k"] or "":>3} '
-                     f'{r["processes"] or "":>5} {r["steps_per_s"]:8.1f} {r["rss_mib"]:8.0f} '
-                     f'{r["a2a_bytes_per_step"]:11.0f} {r["all_bytes_per_step"] or 0:11.0f} '
-                     f'{r["mean_targets"]:8.1f} {equal:>5}')
-    return '\n'.join(lines)
+        base = inprocess.get((r['sweep'], r['sensors'], r['lambda']))
+        out.append((r['sweep'], r['sensors'], f'{r["lambda"]:g}', r['engine'], r['k'] or '', r['processes'] or '',
+                    f'{r["steps_per_s"]:.1f}', f'{r["steps_per_s"] / base:.3f}' if base else '',
+                    f'{r["rss_mib"]:.0f}', f'{r["a2a_bytes_per_step"]:.0f}', f'{r["all_bytes_per_step"] or 0:.0f}',
+                    f'{r["mean_targets"]:.1f}', equal))
+    return markdown(('sweep', 'sensors', 'lambda', 'engine', 'K', 'processes', 'steps/s', 'distributed / in-process',
+                     'RSS MiB, all processes', 'agent-to-agent B/step', 'all classes B/step', 'targets', '= mtd sim'),
+                    out)
 
 
 def plot(rows, path):
@@ -263,11 +267,12 @@ def main():
                          'steps_per_s': got['steps_per_s'], 'rss_mib': got['rss_mib'],
                          'a2a_bytes_per_step': got['a2a_bytes_per_step'], 'all_bytes_per_step': None,
                          'mean_targets': got['mean_targets'], 'equal_to_sim': None})
-            print(table(rows[-1:]).splitlines()[-1], flush=True)
+            print(f'# {sweep} {n} sensors, lambda {rate:g}, in-process: {got["steps_per_s"]:.1f} steps/s', flush=True)
             for k in groupings(n, sweep, args):
                 got = distributed(n, rate, n if k == 'all' else k, args, tmp)
                 rows.append({**base, 'engine': 'distributed', 'k': k, 'steps': args.steps, **got})
-                print(table(rows[-1:]).splitlines()[-1], flush=True)
+                print(f'# {sweep} {n} sensors, lambda {rate:g}, distributed K={k}: {got["steps_per_s"]:.1f} steps/s',
+                      flush=True)
     # The 5-sensor point of the sensor sweep is lambda x 1 of the target sweep.
     rows += [dict(r, sweep='lambda') for r in rows if r['sweep'] == 'sensors' and r['sensors'] == 5 and r['k'] != 1]
     rows.sort(key=lambda r: (r['sweep'] != 'sensors', r['sensors'], r['lambda'], r['engine'] != 'in-process',

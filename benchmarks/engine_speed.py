@@ -1,7 +1,15 @@
-"""In-process speed: steps/s and runs/s per algorithm, Krishna's planning time against T,
-and the projected time of the full experiment grid on this machine (its runs on shared TargetTracks).
+"""In-process speed: CPU seconds per run per algorithm against the stationary baseline, Krishna's planning time
+against its horizon T, and the projected time of the full experiment grid on this machine.
 
-    .venv/bin/python benchmarks/engine_speed.py [--runs 2] [--steps 1000]
+    .venv/bin/python benchmarks/engine_speed.py [--runs 2] [--steps 1000] [--parts engine krishna grid]
+
+Every figure is process CPU time (`time.process_time`), which a loaded host
+sways far less than the wall clock: one run is one thread. A short run first
+builds the per-scenario caches, as each grid worker does once, so set-up is
+not in the figures. The grid projection times, per case and group of configs
+that move targets alike (`world.targets_fingerprint`), what the grid does for
+one seed and run index: one shared TargetTrack and a run of each paper
+algorithm on each config; times 50 runs, over this machine's cores.
 """
 
 import argparse
@@ -9,6 +17,7 @@ import os
 import time
 
 import numpy as np
+from tables import markdown
 
 from mtd_core import engine
 from mtd_core.algorithms import REGISTRY
@@ -17,38 +26,33 @@ from mtd_core.scenario import load_scenario
 from mtd_core.world import targets_fingerprint
 
 CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles', 'sources4')
+GRID_TARGET_MIN = 8.0           # issue #11
 
 
 def time_runs(scenario, case, algorithm, runs, steps, warmup):
-    """Seconds per run and steps/s, after a short run that builds the per-scenario caches.
-
-    A grid worker builds them once per scenario and then does dozens of runs,
-    so the set-up is left out of the figure.
-    """
-    engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=5, warmup=0)
-    start = time.perf_counter()
+    """CPU seconds per run, after a short run that builds the per-scenario caches and loads the kernels."""
+    engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=50, warmup=50)
+    start = time.process_time()
     for r in range(runs):
         engine.run_once(scenario, case, algorithm, seed=1, run=r, steps=steps, warmup=warmup)
-    elapsed = time.perf_counter() - start
-    return elapsed / runs, (steps + warmup) * runs / elapsed
+    return (time.process_time() - start) / runs
 
 
 def time_grid_group(scenarios, case, algorithms, steps, warmup):
-    """Seconds of what the grid does for one seed and run index of scenarios that move targets alike
-    (world.targets_fingerprint): one shared TargetTrack and a run of each algorithm on each scenario."""
+    """CPU seconds of what the grid does for one seed and run index of scenarios that move targets alike."""
     for scenario in scenarios:
         for algorithm in algorithms:
-            engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=5, warmup=0)
-    start = time.perf_counter()
+            engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=50, warmup=50)
+    start = time.process_time()
     track = engine.target_track(scenarios[0], case, 1, 0, steps, warmup)
     for scenario in scenarios:
         for algorithm in algorithms:
             engine.run_once(scenario, case, algorithm, 1, 0, steps, warmup, track=track)
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
 def krishna_planning_time(scenario, horizons, steps=150):
-    """Mean decide() time of one Krishna sensor per step, against the horizon T."""
+    """Mean decide() CPU time of one Krishna sensor per step, against the horizon T."""
     out = []
     for horizon in horizons:
         scenario_t = scenario.__class__(**{**scenario.__dict__,
@@ -63,10 +67,10 @@ def krishna_planning_time(scenario, horizons, steps=150):
             for i, agent in enumerate(agents):
                 obs = Observation(t, i, snap.sensors[i], snap.visible_targets(i),
                                   tuple(m for m in inbox if m.sensor_id != i))
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 commands[i] = agent.decide(obs)
                 if t >= 20:
-                    spent += time.perf_counter() - t0
+                    spent += time.process_time() - t0
                     calls += 1
                 msg = agent.message(obs)
                 if msg is not None:
@@ -82,40 +86,51 @@ def main():
     parser.add_argument('--runs', type=int, default=2)
     parser.add_argument('--steps', type=int, default=1000)
     parser.add_argument('--warmup', type=int, default=600)
+    parser.add_argument('--parts', nargs='+', choices=('engine', 'krishna', 'grid'), default=['engine', 'krishna', 'grid'])
+    parser.add_argument('--horizons', type=int, nargs='+', default=[2, 4, 6, 8, 10], help="Krishna's T to time")
+    parser.add_argument('--configs', nargs='+', choices=CONFIGS, default=list(CONFIGS), help='the grid projection')
     args = parser.parse_args()
     scenario = load_scenario('standard')
-    algorithms = [a for a in ('stationary', 'random', 'local', 'parker', 'sj', 'krishna') if a in REGISTRY]
-    print(f'In-process engine, standard scenario, {args.runs} runs x ({args.warmup} + {args.steps}) steps, one core')
-    print(f'{"algorithm":<11} {"case":<8} {"s/run":>7} {"steps/s":>9} {"runs/s":>7}')
-    per_run = {}
-    for algorithm in algorithms:
-        for case in ('known', 'unknown'):
-            seconds, rate = time_runs(scenario, case, algorithm, args.runs, args.steps, args.warmup)
-            per_run[(algorithm, case)] = seconds
-            print(f'{algorithm:<11} {case:<8} {seconds:7.2f} {rate:9.0f} {1 / seconds:7.3f}')
-    base = per_run[('stationary', 'known')]
-    print('\nratio to the stationary baseline (world stepping and metrics alone):')
-    for (algorithm, case), seconds in per_run.items():
-        print(f'  {algorithm:<11} {case:<8} x{seconds / base:5.2f}')
+    if 'engine' in args.parts:
+        algorithms = [a for a in ('stationary', 'random', 'local', 'parker', 'sj', 'krishna') if a in REGISTRY]
+        print(f'In-process engine, standard scenario, {args.runs} runs x ({args.warmup} + {args.steps}) steps, '
+              'CPU seconds of one thread')
+        per_run = {(a, case): time_runs(scenario, case, a, args.runs, args.steps, args.warmup)
+                   for a in algorithms for case in ('known', 'unknown')}
+        base = per_run[('stationary', 'known')]
+        print(markdown(('algorithm', 'case', 'CPU s/run', 'steps/s', 'x stationary'),
+                       [(a, case, f'{s:.3f}', f'{(args.steps + args.warmup) / s:.0f}', f'{s / base:.2f}')
+                        for (a, case), s in per_run.items()]), flush=True)
 
-    if 'krishna' in REGISTRY:
-        print('\nKrishna: mean decide() time per sensor per step against the horizon T')
-        for horizon, micros in krishna_planning_time(scenario, (2, 4, 6, 8, 10)):
-            print(f'  T = {horizon:<3d} {micros:8.0f} us')
+    if 'krishna' in args.parts and 'krishna' in REGISTRY:
+        print("\nKrishna: mean decide() CPU time per sensor per step against the horizon T (the default is 6)")
+        times = krishna_planning_time(scenario, args.horizons)
+        base = dict(times).get(6, times[0][1])
+        print(markdown(('T', 'decide() us', 'x T = 6' if 6 in args.horizons else f'x T = {times[0][0]}'),
+                       [(h, f'{us:.0f}', f'{us / base:.2f}') for h, us in times]), flush=True)
 
-    paper = [a for a in ('krishna', 'parker', 'sj') if a in REGISTRY]
-    cores = os.cpu_count() or 1
-    groups = {}
-    for config in CONFIGS:
-        scenario = load_scenario(config)
-        groups.setdefault(targets_fingerprint(scenario), []).append(scenario)
-    seconds = sum(time_grid_group(scenarios, case, paper, args.steps, args.warmup)
-                  for scenarios in groups.values() for case in ('known', 'unknown'))
-    grid = 50 * seconds / cores
-    print(f'\nprojected full grid (7 configs x 2 cases x {len(paper)} algorithms x 50 runs) on {cores} cores: '
-          f'{grid / 60:.1f} min (per case and group of configs that move targets alike one TargetTrack and a run '
-          f'of each algorithm on each config, as the grid does, after a warming run; issue #11: at most 8 min)')
-    print('time the real thing with: time .venv/bin/mtd experiments --out out/grid-timing')
+    if 'grid' in args.parts:
+        paper = [a for a in ('krishna', 'parker', 'sj') if a in REGISTRY]
+        groups = {}
+        for config in args.configs:
+            sc = load_scenario(config)
+            groups.setdefault(targets_fingerprint(sc), []).append(sc)
+        rows, total = [], 0.0
+        for scenarios in groups.values():
+            for case in ('known', 'unknown'):
+                seconds = time_grid_group(scenarios, case, paper, args.steps, args.warmup)
+                total += seconds
+                rows.append((', '.join(s.name for s in scenarios), case, f'{seconds:.2f}'))
+        print(f'\nThe grid: per case and group of configs that move targets alike, one TargetTrack and one run of '
+              f'each of {", ".join(paper)} on each config ({args.warmup} + {args.steps} steps), CPU s')
+        print(markdown(('configs', 'case', 'CPU s'), rows))
+        cores = len(os.sched_getaffinity(0))
+        grid = 50 * total / cores / 60
+        print(f'\nProjected: {len(args.configs)} configs x 2 cases x {len(paper)} algorithms x 50 runs on {cores} cores '
+              '(time the real thing with: time .venv/bin/mtd experiments --out out/grid-timing)')
+        print(markdown(('configs', 'cores', 'projected min', 'target min (issue #11)', 'projected / target'),
+                       [(len(args.configs), cores, f'{grid:.1f}', f'{GRID_TARGET_MIN:.0f}',
+                         f'{grid / GRID_TARGET_MIN:.2f}')]))
 
 
 if __name__ == '__main__':
