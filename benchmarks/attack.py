@@ -25,6 +25,7 @@ import time
 ATTACKS = ('commands', 'histograms', 'peers', 'events', 'flood', 'replay', 'fake-seals')
 FLOOD = 10_000
 FLOOD_SLICE = 1000
+RUNS = (('sj', 'unknown'), ('krishna', 'known'), ('parker', 'unknown'))
 
 
 def stranger(n_sensors, attacks, flood_topic, seconds):
@@ -169,8 +170,15 @@ def selectors_ready(stream, timeout):
         return bool(selector.select(timeout))
 
 
-def table():
-    """Launch a clean and an attacked run; print what the stranger sent and what each run reported."""
+def lockstep_rate(summary, steps):
+    """Measured steps over the end event's `wall_s` (0.0 when the run has no end event)."""
+    end = next((e for e in summary['events'] if e.get('event') == 'end'), None)
+    return steps / end['wall_s'] if end and end.get('wall_s') else 0.0
+
+
+def table(runs=RUNS, steps=300, warmup=100):
+    """Launch a clean and an attacked run of each (algorithm, case); what the stranger sent, what each run reported,
+    and the attacked run's lockstep rate over the clean one's (what the attack cost)."""
     from mtd_bringup.launch import launch_run
     from mtd_bringup.processes import DomainLease
     from mtd_core.scenario import load_scenario, resolve_path
@@ -178,12 +186,13 @@ def table():
     scenario = load_scenario('standard')
     path = str(resolve_path('standard').resolve())
     rows = []
-    for algorithm, case in (('sj', 'unknown'), ('krishna', 'known'), ('parker', 'unknown')):
-        clean = launch_run(scenario, path, case, algorithm, 7, 0, 300, 100, None)
+    for algorithm, case in runs:
+        clean = launch_run(scenario, path, case, algorithm, 7, 0, steps, warmup, None)
         with DomainLease() as lease:
             stranger_proc = start_stranger(lease.domain_id, scenario.n_sensors)
             try:
-                attacked = launch_run(scenario, path, case, algorithm, 7, 0, 300, 100, None, domain_id=lease.domain_id)
+                attacked = launch_run(scenario, path, case, algorithm, 7, 0, steps, warmup, None,
+                                      domain_id=lease.domain_id)
             finally:
                 stranger_proc.send_signal(2)
                 out, _ = stranger_proc.communicate(timeout=30)
@@ -191,14 +200,16 @@ def table():
         dropped = collections.Counter()
         for row in attacked['dropped']:
             dropped[(row['node'], row['kind'])] += row['count']
+        clean_rate, attacked_rate = lockstep_rate(clean, steps), lockstep_rate(attacked, steps)
         rows.append((algorithm, case, clean['counts'] == attacked['counts'], attacked['dead'], sum(sent.values()),
-                     dict(dropped), [r['topic'] for r in attacked['intruders']]))
+                     dict(dropped), [r['topic'] for r in attacked['intruders']], clean_rate, attacked_rate))
     print('| algorithm | case | result equals the clean run | dead | messages the stranger sent | dropped (node, kind) '
-          '| topics with a stranger named |')
-    print('|---|---|---|---|---|---|---|')
-    for algorithm, case, same, dead, sent, dropped, intruders in rows:
+          '| topics with a stranger named | clean steps/s | attacked steps/s | attacked / clean |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    for algorithm, case, same, dead, sent, dropped, intruders, clean_rate, attacked_rate in rows:
         shown = ', '.join(f'{n} {k}: {c}' for (n, k), c in sorted(dropped.items()))
-        print(f'| {algorithm} | {case} | {"yes" if same else "NO"} | {dead} | {sent} | {shown} | {len(intruders)} |')
+        print(f'| {algorithm} | {case} | {"yes" if same else "NO"} | {dead} | {sent} | {shown} | {len(intruders)} '
+              f'| {clean_rate:.1f} | {attacked_rate:.1f} | {attacked_rate / clean_rate if clean_rate else 0:.2f} |')
     return 0 if all(r[2] and not r[3] for r in rows) else 1
 
 
@@ -208,12 +219,16 @@ def main():
     parser.add_argument('--sensors', type=int, default=5)
     parser.add_argument('--seconds', type=float, default=600.0)
     parser.add_argument('--flood-topic', default='/mtd/sensor_1/cmd')
+    parser.add_argument('--steps', type=int, default=300, help='the table: measured steps of each launch')
+    parser.add_argument('--warmup', type=int, default=100, help='the table: warm-up steps of each launch')
+    parser.add_argument('--runs', nargs='+', default=[f'{a}:{c}' for a, c in RUNS], metavar='ALG:CASE',
+                        help='the table: the launches, each clean and attacked')
     parser.add_argument('attacks', nargs='*', default=list(ATTACKS))
     args = parser.parse_args()
     if args.stranger:
         stranger(args.sensors, set(args.attacks), args.flood_topic, args.seconds)
         return 0
-    return table()
+    return table([tuple(r.split(':')) for r in args.runs], args.steps, args.warmup)
 
 
 if __name__ == '__main__':

@@ -103,7 +103,7 @@ def main():
                         for (a, case), s in per_run.items()]), flush=True)
 
     if 'krishna' in args.parts and 'krishna' in REGISTRY:
-        print("\nKrishna: mean decide() CPU time per sensor per step against the horizon T (the default is 6)")
+        print('\nKrishna: mean decide() CPU time per sensor per step against the horizon T (the default is 6)')
         times = krishna_planning_time(scenario, args.horizons)
         base = dict(times).get(6, times[0][1])
         print(markdown(('T', 'decide() us', 'x T = 6' if 6 in args.horizons else f'x T = {times[0][0]}'),

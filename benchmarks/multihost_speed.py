@@ -81,12 +81,14 @@ def main():
     parser.add_argument('--against', type=Path, help='a Fast DDS profile to compare with in alternating pairs')
     parser.add_argument('--pairs', type=int, default=3)
     parser.add_argument('--loss', type=float, default=0.1)
+    parser.add_argument('--losses', type=float, nargs='+', default=[0.0, 0.01, 0.1],
+                        help='the 3-host cases: loss each way on every link')
     args = parser.parse_args()
     netns.sweep_stale()
     if args.against is not None:
         return pairs(args)
-    cases = [('one host', 1, 0.0, None), ('3 hosts', 3, 0.0, None), ('3 hosts, 1 % loss', 3, 0.01, None),
-             ('3 hosts, 10 % loss', 3, 0.1, None)]
+    cases = [('one host', 1, 0.0, None)]
+    cases += [(f'3 hosts, {loss:.0%} loss' if loss else '3 hosts', 3, loss, None) for loss in args.losses]
     if args.no_profile:
         empty = Path(tempfile.mkdtemp()) / 'fastdds_defaults.xml'
         empty.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n'

@@ -2,7 +2,7 @@
 # The sweeps behind docs/sensitivity.md: one `mtd experiments --set` per model choice the paper
 # leaves open, on the standard config, 10 runs x 1000 measured steps per cell, seed 1.
 # Usage: docs/sensitivity/run.sh [OUT]   (default out/sensitivity; resumable, like the grid)
-#        SCHEDULER=tcp://HOST:8786 docs/sensitivity/run.sh   runs them on that Dask cluster (README: Sweeps on a cluster)
+#        SCHEDULER=tcp://HOST:8786 docs/sensitivity/run.sh   runs them on that Dask cluster (docs/cluster.md)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-out/sensitivity}

@@ -100,7 +100,7 @@ def _add_foxglove_args(p):
     from mtd_interfaces.live_view import DEFAULT_HOST, DEFAULT_PORT
     p.add_argument('--foxglove', type=_tcp_port, nargs='?', const=DEFAULT_PORT, default=None, metavar='PORT',
                    help=f'serve the run live on the Foxglove WebSocket protocol (default port {DEFAULT_PORT}); '
-                        'README: Watching a run live')
+                        'docs/live-view.md')
     p.add_argument('--foxglove-host', type=_host, default=None, metavar='HOST',
                    help=f'the address the Foxglove server listens on (default {DEFAULT_HOST}, this host only)')
 _server_id = _bounded_int(0, 255, 'a discovery server id')
@@ -248,7 +248,7 @@ def build_parser():
     p.add_argument('--jobs', type=_jobs, default=None,
                    help='worker processes of the local Dask cluster (default: every core this process may use)')
     p.add_argument('--scheduler', type=_scheduler, default=None, metavar='tcp://HOST:PORT',
-                   help='run the runs on the Dask cluster of this scheduler instead (README: Sweeps on a cluster)')
+                   help='run the runs on the Dask cluster of this scheduler instead (docs/cluster.md)')
     p.add_argument('--configs', nargs='+', choices=experiments.CONFIGS, default=None)
     p.add_argument('--cases', nargs='+', choices=CASES, default=None)
     p.add_argument('--algorithms', nargs='+', default=None, help='default: krishna parker sj')
@@ -369,7 +369,7 @@ def _add_bandwidth_parser(sub):
                    help=f'sensor counts, the first N starts of {bw.SENSOR_POOL} (default: %(default)s)')
     p.add_argument('--jobs', type=_jobs, default=None, help='in-process worker processes (default: every core)')
     p.add_argument('--scheduler', type=_scheduler, default=None, metavar='tcp://HOST:PORT',
-                   help='run the in-process runs on the Dask cluster of this scheduler (README: Sweeps on a cluster)')
+                   help='run the in-process runs on the Dask cluster of this scheduler (docs/cluster.md)')
     p.add_argument('--distributed', action='store_true',
                    help="also run every point over DDS (mtd launch) and compare the evaluator's metered bytes")
     p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=2.0,

@@ -1,6 +1,6 @@
 """Every topic of the mtd graph: its name, type and QoS, in one place.
 
-The README's topic table is written from this module; the nodes, the
+The topic table of docs/distributed.md is written from this module; the nodes, the
 recorder and the replayer all take names and profiles from here.
 """
 

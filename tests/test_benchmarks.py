@@ -1,0 +1,56 @@
+"""Every benchmark's quick mode runs through the entry point and prints its table with the ratio it exists for.
+
+The figures of a quick run mean nothing (a few steps each); what is checked is that no benchmark rots: it
+runs to its end, its table parses, and its ratio column holds numbers.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import netns
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from benchmarks.__main__ import BENCHMARKS  # noqa: E402
+
+NEEDS_ROOT = {'multihost'}
+
+
+def bench(*args, timeout=600):
+    return subprocess.run([sys.executable, '-m', 'benchmarks', *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_the_entry_point_lists_every_benchmark_with_its_script():
+    proc = bench()
+    assert proc.returncode == 0, proc.stderr
+    for b in BENCHMARKS:
+        assert f'| {b.name} | benchmarks/{b.script} |' in proc.stdout
+        assert (REPO / 'benchmarks' / b.script).is_file()
+
+
+@pytest.mark.parametrize('args, says', [(['nonesuch'], "no benchmark 'nonesuch'"),
+                                        (['engine', '--quick', '--runs', '3'], '--quick takes no arguments')])
+def test_a_bad_benchmark_call_is_one_line_and_exit_2(args, says):
+    proc = bench(*args)
+    assert proc.returncode == 2 and says in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+@pytest.mark.parametrize('name', [b.name for b in BENCHMARKS])
+def test_the_quick_run_of_each_benchmark_prints_its_table_and_ratio(name, tmp_path):
+    if name in NEEDS_ROOT:
+        netns.skip_unless_root()
+    proc = bench(name, '--quick', '--json', '--out', str(tmp_path))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    result = json.loads(proc.stdout)
+    assert result['benchmark'] == name and result['quick'] and result['commit'] and result['date']
+    assert result['tables'] and all(t['rows'] for t in result['tables']), result['tables']
+    values = [float(v.split()[0]) for v in result['ratio']['values']]
+    assert values and all(math.isfinite(v) and v >= 0 for v in values), result['ratio']
+    assert json.loads((tmp_path / f'{name}.json').read_text()) == result
+    assert result['ratio']['column'] in (tmp_path / f'{name}.md').read_text()
