@@ -18,7 +18,7 @@ algorithm's message sizes and nothing else, the steps after the first
 `--short` launch (their lockstep wall times: start-up, the first steps and
 the wind-down cancel), and prints each pair's ratio and their mean. With
 --before TREE (another checkout with its own ros2_ws build, as for
-paired_speed.py) each pair also launches that tree's code, in the same
+trees.py) each pair also launches that tree's code, in the same
 minute, and prints its ratio and the after / before ratio.
 """
 
@@ -33,8 +33,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from paired_speed import PACKAGES  # noqa: E402
 from pingpong import bare_rate, floor_rate  # noqa: E402
+from trees import PACKAGES  # noqa: E402
 
 from mtd_bringup.launch import degraded_lines, launch_run  # noqa: E402
 from mtd_core.scenario import load_scenario, resolve_path  # noqa: E402
@@ -152,7 +152,7 @@ def main():
         if args.floor < 1 or not 0 < args.short < args.steps:
             parser.error('--floor needs at least 1 pair and 0 < --short < --steps')
         if args.before and not (Path(args.before) / 'ros2_ws' / 'install').is_dir():
-            parser.error(f'{args.before} has no ros2_ws/install: build it with colcon first (see paired_speed.py)')
+            parser.error(f'{args.before} has no ros2_ws/install: build it with colcon first (see trees.py)')
         against_floor(args.algorithms, args.floor, args.steps, args.short, args.warmup, args.before)
         return
     bare = bare_rate(5, 3000)

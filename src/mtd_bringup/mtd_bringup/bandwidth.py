@@ -26,7 +26,8 @@ Engines:
     messages are sent, and the figures are equal (the in-process size counts
     the 4-byte padding Fast DDS gives every sample, and the evaluator meters
     every agent's last messages before it finishes). benchmarks/wire_check.py
-    checks the evaluator's figure against a capture of the wire.
+    (in the tree at d1f2381) checked the evaluator's figure against a capture
+    of the wire (docs/bandwidth.md).
 
 Output: `OUT/bandwidth.csv` (one row per point and engine, columns
 `CSV_COLUMNS`), `OUT/bandwidth.png`, and a table on stdout.

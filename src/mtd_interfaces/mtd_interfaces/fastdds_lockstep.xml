@@ -12,9 +12,9 @@
   KEEP_LAST 100 lockstep writer is, from its 100th sample on) sends one to
   every reader with every sample, and every reader answers with an ACKNACK:
   a message more each way per delivery. The periodic 100 ms heartbeat still
-  repairs a lost sample. Without them (docs/benchmarks.md, "Without
-  piggybacked heartbeats"): loss-free, a quarter or more less CPU a step
-  (step_cpu.py) and 1 to 22 % more steps/s (distributed_speed.py) in
+  repairs a lost sample. Without them (docs/benchmarks.md, "One-time
+  studies"): loss-free, a quarter or more less CPU a step
+  (step_cpu.py, in the tree at d1f2381) and 1 to 22 % more steps/s (distributed_speed.py) in
   alternating pairs; at 10 % loss between hosts 2 to 13 % fewer steps/s in
   three pairs (multihost_speed.py, its against option), no agent lost, the
   same numbers.
@@ -23,8 +23,8 @@
   next announcement in more than half the trials, 2.3 s late (the newcomer's own
   initial announcements, even 20 of them, did not help), so a live view or a
   stranger there before a short run could miss it. With 1 s: found within
-  0.36 s in 20 of 20 (benchmarks/discovery.py; docs/benchmarks.md,
-  "Discovery").
+  0.36 s in 20 of 20 (benchmarks/discovery.py, in the tree at d1f2381;
+  docs/benchmarks.md, "One-time studies").
   mtd_interfaces.node_main points FASTRTPS_DEFAULT_PROFILES_FILE here unless
   the user set it.
 -->

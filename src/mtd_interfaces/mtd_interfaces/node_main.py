@@ -49,9 +49,9 @@ def make_executor(environ=os.environ):
     The EventsExecutor (C++; `rclpy.experimental` in Jazzy's rclpy 7.1)
     dispatches from queues its events fill instead of rebuilding a wait
     set in Python on every spin, which py-spy put at a quarter to a third
-    of every node's time. Measured (benchmarks/executor_speed.py): 1.5
-    times the lockstep's steps/s in paired launches, and no launch hung
-    (docs/benchmarks.md). `single` keeps the classic executor at hand, and
+    of every node's time. Measured (benchmarks/executor_speed.py, in the
+    tree at d1f2381): 1.5 times the lockstep's steps/s in paired launches,
+    and no launch hung (docs/benchmarks.md, One-time studies). `single` keeps the classic executor at hand, and
     is the default of an rclpy without the EventsExecutor.
     """
     choice = environ.get('MTD_EXECUTOR', 'events' if EventsExecutor is not None else 'single')
