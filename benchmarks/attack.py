@@ -176,7 +176,7 @@ def lockstep_rate(summary, steps):
     return steps / end['wall_s'] if end and end.get('wall_s') else 0.0
 
 
-def table(runs=RUNS, steps=300, warmup=100):
+def table(runs=RUNS, steps=300, warmup=100, agents_per_process=1):
     """Launch a clean and an attacked run of each (algorithm, case); what the stranger sent, what each run reported,
     and the attacked run's lockstep rate over the clean one's (what the attack cost)."""
     from mtd_bringup.launch import launch_run
@@ -187,12 +187,12 @@ def table(runs=RUNS, steps=300, warmup=100):
     path = str(resolve_path('standard').resolve())
     rows = []
     for algorithm, case in runs:
-        clean = launch_run(scenario, path, case, algorithm, 7, 0, steps, warmup, None)
+        clean = launch_run(scenario, path, case, algorithm, 7, 0, steps, warmup, None, agents_per_process=agents_per_process)
         with DomainLease() as lease:
             stranger_proc = start_stranger(lease.domain_id, scenario.n_sensors)
             try:
                 attacked = launch_run(scenario, path, case, algorithm, 7, 0, steps, warmup, None,
-                                      domain_id=lease.domain_id)
+                                      domain_id=lease.domain_id, agents_per_process=agents_per_process)
             finally:
                 stranger_proc.send_signal(2)
                 out, _ = stranger_proc.communicate(timeout=30)
@@ -223,12 +223,13 @@ def main():
     parser.add_argument('--warmup', type=int, default=100, help='the table: warm-up steps of each launch')
     parser.add_argument('--runs', nargs='+', default=[f'{a}:{c}' for a, c in RUNS], metavar='ALG:CASE',
                         help='the table: the launches, each clean and attacked')
+    parser.add_argument('--agents-per-process', type=int, default=1, metavar='K', help='the table: K agents to a process')
     parser.add_argument('attacks', nargs='*', default=list(ATTACKS))
     args = parser.parse_args()
     if args.stranger:
         stranger(args.sensors, set(args.attacks), args.flood_topic, args.seconds)
         return 0
-    return table([tuple(r.split(':')) for r in args.runs], args.steps, args.warmup)
+    return table([tuple(r.split(':')) for r in args.runs], args.steps, args.warmup, args.agents_per_process)
 
 
 if __name__ == '__main__':

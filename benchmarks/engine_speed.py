@@ -29,11 +29,11 @@ CONFIGS = ('standard', 'fov75', 'fov30', 'sensors7', 'obstacles8', 'no_obstacles
 GRID_TARGET_MIN = 8.0           # issue #11
 
 
-def time_runs(scenario, case, algorithm, runs, steps, warmup):
+def time_runs(scenario, case, algorithm, runs, steps, warmup, run=0):
     """CPU seconds per run, after a short run that builds the per-scenario caches and loads the kernels."""
     engine.run_once(scenario, case, algorithm, seed=1, run=99, steps=50, warmup=50)
     start = time.process_time()
-    for r in range(runs):
+    for r in range(run, run + runs):
         engine.run_once(scenario, case, algorithm, seed=1, run=r, steps=steps, warmup=warmup)
     return (time.process_time() - start) / runs
 
@@ -94,13 +94,20 @@ def main():
     if 'engine' in args.parts:
         algorithms = [a for a in ('stationary', 'random', 'local', 'parker', 'sj', 'krishna') if a in REGISTRY]
         print(f'In-process engine, standard scenario, {args.runs} runs x ({args.warmup} + {args.steps}) steps, '
-              'CPU seconds of one thread')
-        per_run = {(a, case): time_runs(scenario, case, a, args.runs, args.steps, args.warmup)
-                   for a in algorithms for case in ('known', 'unknown')}
-        base = per_run[('stationary', 'known')]
-        print(markdown(('algorithm', 'case', 'CPU s/run', 'steps/s', 'x stationary'),
-                       [(a, case, f'{s:.3f}', f'{(args.steps + args.warmup) / s:.0f}', f'{s / base:.2f}')
-                        for (a, case), s in per_run.items()]), flush=True)
+              'CPU seconds of one thread; each run beside a stationary run of the same index, in turn first')
+        rows = []
+        for a in algorithms:
+            for case in ('known', 'unknown'):
+                seconds, base = 0.0, 0.0
+                for r in range(args.runs):       # each run beside a stationary run, in turn first
+                    pair = [(a, case), ('stationary', 'known')][::1 if r % 2 == 0 else -1]
+                    got = {key: time_runs(scenario, key[1], key[0], 1, args.steps, args.warmup, run=r) for key in pair}
+                    seconds, base = seconds + got[(a, case)], base + got[('stationary', 'known')]
+                seconds, base = seconds / args.runs, base / args.runs
+                rows.append((a, case, f'{seconds:.3f}', f'{(args.steps + args.warmup) / seconds:.0f}', f'{base:.3f}',
+                             f'{seconds / base:.2f}'))
+        print(markdown(('algorithm', 'case', 'CPU s/run', 'steps/s', 'stationary, known, beside it (CPU s/run)',
+                        'x stationary'), rows), flush=True)
 
     if 'krishna' in args.parts and 'krishna' in REGISTRY:
         print('\nKrishna: mean decide() CPU time per sensor per step against the horizon T (the default is 6)')

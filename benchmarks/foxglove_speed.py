@@ -1,6 +1,7 @@
 """What the Foxglove live view costs the distributed lockstep: launches without and with --foxglove, in turns.
 
     .venv/bin/python benchmarks/foxglove_speed.py [--rounds 3] [--steps 1000] [--algorithm sj] [--case unknown]
+                                                  [--agents-per-process 1] [--warmup 600]
 
 Each round runs one launch of each kind in turn, because single launches on a shared 2-core machine
 spread by about 10 %: without --foxglove; with it and a WebSocket client subscribed to what the shipped
@@ -31,10 +32,11 @@ ONE_RUN = '''
 import json, resource, sys
 from mtd_bringup.launch import launch_run
 from mtd_core.scenario import load_scenario, resolve_path
-algorithm, case, steps, port = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+algorithm, case = sys.argv[1], sys.argv[2]
+steps, port, k, warmup = (int(a) for a in sys.argv[3:7])
 scenario = load_scenario('standard')
-summary = launch_run(scenario, str(resolve_path('standard').resolve()), case, algorithm, 1, 0, steps, 600, None,
-                     foxglove=('127.0.0.1', port) if port else None)
+summary = launch_run(scenario, str(resolve_path('standard').resolve()), case, algorithm, 1, 0, steps, warmup, None,
+                     foxglove=('127.0.0.1', port) if port else None, agents_per_process=k)
 end = next(e for e in summary['events'] if e['event'] == 'end')
 used = resource.getrusage(resource.RUSAGE_CHILDREN)
 print(json.dumps({'rate': steps / end['wall_s'], 'cpu_s': used.ru_utime + used.ru_stime,
@@ -77,7 +79,7 @@ async def watch(port, wanted, counted, idle, within=1800.0):
             counted[0] += 1
 
 
-def one_run(algorithm, case, steps, wanted, idle=False):
+def one_run(algorithm, case, steps, wanted, idle=False, agents_per_process=1, warmup=600):
     """(steps/s, CPU s of the run's processes, messages the client got or None); `wanted` None: no --foxglove."""
     live = wanted is not None
     port = free_port() if live else 0
@@ -85,7 +87,8 @@ def one_run(algorithm, case, steps, wanted, idle=False):
     client = threading.Thread(target=lambda: asyncio.run(watch(port, wanted, counted, idle)), daemon=True)
     if live:
         client.start()
-    out = subprocess.run([sys.executable, '-c', ONE_RUN, algorithm, case, str(steps), str(port)], check=True,
+    out = subprocess.run([sys.executable, '-c', ONE_RUN, algorithm, case, str(steps), str(port),
+                          str(agents_per_process), str(warmup)], check=True,
                          capture_output=True, text=True, timeout=1800).stdout
     result = json.loads(out.strip().splitlines()[-1])
     if not result['complete'] or result['dead']:
@@ -102,11 +105,14 @@ def main():
     parser.add_argument('--algorithm', default='sj')
     parser.add_argument('--case', default='unknown')
     parser.add_argument('--idle-client', action='store_true', help="run the client's thread under SCHED_IDLE")
+    parser.add_argument('--agents-per-process', type=int, default=1, metavar='K', help='K agents to a process')
+    parser.add_argument('--warmup', type=int, default=600)
     args = parser.parse_args()
     rates, cpus, received = ({kind: [] for kind in KINDS} for _ in range(3))
     for _ in range(args.rounds):
         for kind, wanted in KINDS.items():
-            rate, cpu, messages = one_run(args.algorithm, args.case, args.steps, wanted, args.idle_client)
+            rate, cpu, messages = one_run(args.algorithm, args.case, args.steps, wanted, args.idle_client,
+                                          args.agents_per_process, args.warmup)
             rates[kind].append(rate)
             cpus[kind].append(cpu)
             received[kind].append(messages)
