@@ -152,7 +152,7 @@ BY_NAME = {b.name: b for b in BENCHMARKS}
 
 
 def commit():
-    """This tree's commit, with '+changes' when src/ or benchmarks/ differ from it."""
+    """This tree's commit as a run starts, with '+changes' when src/ or benchmarks/ differ from it."""
     def git(*args):
         return subprocess.run(['git', *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     head = git('rev-parse', '--short', 'HEAD') or 'unknown'
@@ -203,6 +203,7 @@ def main(argv=None):
         print(f'python -m benchmarks: --quick takes no arguments of the script ({" ".join(rest)})', file=sys.stderr)
         return 2
     benchmark = BY_NAME[args.name]
+    measured_at = commit(), datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d')
     with tempfile.TemporaryDirectory(prefix=f'mtd-bench-{benchmark.name}-') as tmp:
         out = args.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
@@ -210,8 +211,8 @@ def main(argv=None):
         argv_lists = benchmark.quick if args.quick else [[*rest, *own]]
         tables, ratio, commands, code = run(benchmark, argv_lists, out, args.json)
     shown = [' '.join(['.venv/bin/python', str(Path(c[1]).relative_to(ROOT)), *c[2:]]) for c in commands]
-    result = {'benchmark': benchmark.name, 'commands': shown, 'commit': commit(),
-              'date': datetime.datetime.now(datetime.timezone.utc).strftime('%Y-%m-%d'), 'quick': args.quick,
+    result = {'benchmark': benchmark.name, 'commands': shown, 'commit': measured_at[0], 'date': measured_at[1],
+              'quick': args.quick,
               'exit': code, 'tables': tables, 'ratio': {'column': benchmark.ratio, 'values': ratio}}
     text = '\n\n'.join([f'{benchmark.name}: `{"`, then `".join(shown)}` at {result["commit"]} on {result["date"]}',
                         *(markdown(t['columns'], t['rows']) for t in tables)])
