@@ -34,6 +34,10 @@ def test_the_entry_point_lists_every_benchmark_with_its_script():
         assert (REPO / 'benchmarks' / b.script).is_file()
 
 
+def test_docs_benchmarks_md_lists_the_benchmarks_the_entry_point_lists():
+    assert bench().stdout.strip() in (REPO / 'docs' / 'benchmarks.md').read_text()
+
+
 @pytest.mark.parametrize('args, says', [(['nonesuch'], "no benchmark 'nonesuch'"),
                                         (['engine', '--quick', '--runs', '3'], '--quick takes no arguments')])
 def test_a_bad_benchmark_call_is_one_line_and_exit_2(args, says):
