@@ -130,7 +130,7 @@ BENCHMARKS = [
     Benchmark('attack', 'attack.py', 'a stranger in a live run: equal results, what it cost', 'attacked / clean',
               [['--steps', '60', '--warmup', '20', '--runs', 'sj:unknown', '--agents-per-process', '5']]),
     Benchmark('multihost', 'multihost_speed.py', 'one run over three network-namespace hosts, under loss (root)',
-              'x one host', [['--steps', '40', '--losses', '0']]),
+              'x one host', [['--steps', '40', '--losses', '0', '--agents-per-process', '5']]),
     Benchmark('soak', 'soak.py', 'launches back to back, a long one beside, hogs and faults: how each ended',
               'held / runs', [['--launches', '1', '--steps', '40', '--warmup', '20', '--seeds', '1', '--algorithms',
                                'random', '--long-steps', '0', '--out', '{out}']], out=['--out', '{out}'],

@@ -1,6 +1,7 @@
 """Steps/s of one run split over three hosts (network namespaces), beside the same run on one host, and under loss.
 
-    sudo .venv/bin/python benchmarks/multihost_speed.py [--steps 600] [--algorithm sj]
+    sudo .venv/bin/python benchmarks/multihost_speed.py [--steps 600] [--algorithm sj] [--losses 0 0.01 0.1]
+                                                        [--agents-per-process 1]
 
 Host A runs the world and the evaluator, B agents 0-2, C agents 3-4, on one subnet (SUBNET discovery),
 each host with its own /dev/shm, so everything between hosts goes over UDP. Loss is dropped packets each
@@ -32,7 +33,8 @@ DOMAIN = 211
 def launch(host, nodes, key, discovery, args, env_extra=None, json_out=False):
     argv = [sys.executable, '-m', 'mtd_bringup.cli', 'launch', '--algorithm', args.algorithm, '--case', args.case,
             '--steps', str(args.steps), '--warmup', '30', '--seed', '4', '--nodes', nodes, '--run-key-file', str(key),
-            '--domain-id', str(DOMAIN), '--discovery', discovery, '--no-bag', '--accept-degraded']
+            '--domain-id', str(DOMAIN), '--discovery', discovery, '--no-bag', '--accept-degraded',
+            '--agents-per-process', str(args.agents_per_process)]
     env = {**netns.dds_env(DOMAIN), **(env_extra or {})}
     return host.popen(argv + (['--json'] if json_out else []), env=env, stdout=subprocess.PIPE,
                       stderr=subprocess.PIPE, text=True)
@@ -83,6 +85,8 @@ def main():
     parser.add_argument('--loss', type=float, default=0.1)
     parser.add_argument('--losses', type=float, nargs='+', default=[0.0, 0.01, 0.1],
                         help='the 3-host cases: loss each way on every link')
+    parser.add_argument('--agents-per-process', type=int, default=1, metavar='K',
+                        help='K agents to a process (each host groups only its own agents)')
     args = parser.parse_args()
     netns.sweep_stale()
     if args.against is not None:

@@ -1,9 +1,11 @@
 """Every benchmark's quick mode runs through the entry point and prints its table with the ratio it exists for.
 
 The figures of a quick run mean nothing (a few steps each); what is checked is that no benchmark rots: it
-runs to its end, its table parses, and its ratio column holds numbers.
+runs to its end, its table parses, and its ratio column holds numbers. The quick runs go two at a time, one
+per core, the longest first, so that together they take about half their CPU time.
 """
 
+import concurrent.futures
 import json
 import math
 import subprocess
@@ -19,6 +21,8 @@ sys.path.insert(0, str(REPO))
 from benchmarks.__main__ import BENCHMARKS  # noqa: E402
 
 NEEDS_ROOT = {'multihost'}
+#: The quick runs that take longest, started first.
+LONGEST = ('foxglove', 'distributed', 'cost', 'multihost', 'engine', 'attack', 'soak', 'bag')
 
 
 def bench(*args, timeout=600):
@@ -45,11 +49,30 @@ def test_a_bad_benchmark_call_is_one_line_and_exit_2(args, says):
     assert proc.returncode == 2 and says in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
+def root_ok():
+    try:
+        netns.skip_unless_root()
+    except pytest.skip.Exception:
+        return False
+    return True
+
+
+@pytest.fixture(scope='module')
+def quick_runs(tmp_path_factory):
+    """{name: (finished process, its --out folder)} of every quick run, two at a time."""
+    names = sorted((b.name for b in BENCHMARKS if b.name not in NEEDS_ROOT or root_ok()),
+                   key=lambda n: LONGEST.index(n) if n in LONGEST else len(LONGEST))
+    outs = {name: tmp_path_factory.mktemp(name) for name in names}
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        procs = dict(zip(names, pool.map(lambda n: bench(n, '--quick', '--json', '--out', str(outs[n])), names)))
+    return {name: (procs[name], outs[name]) for name in names}
+
+
 @pytest.mark.parametrize('name', [b.name for b in BENCHMARKS])
-def test_the_quick_run_of_each_benchmark_prints_its_table_and_ratio(name, tmp_path):
+def test_the_quick_run_of_each_benchmark_prints_its_table_and_ratio(name, quick_runs):
     if name in NEEDS_ROOT:
         netns.skip_unless_root()
-    proc = bench(name, '--quick', '--json', '--out', str(tmp_path))
+    proc, tmp_path = quick_runs[name]
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     result = json.loads(proc.stdout)
     assert result['benchmark'] == name and result['quick'] and result['commit'] and result['date']
