@@ -1,8 +1,9 @@
 """Every benchmark's quick mode runs through the entry point and prints its table with the ratio it exists for.
 
 The figures of a quick run mean nothing (a few steps each); what is checked is that no benchmark rots: it
-runs to its end, its table parses, and its ratio column holds numbers. The quick runs go two at a time, one
-per core, the longest first, so that together they take about half their CPU time.
+runs to its end, its table parses, and its ratio column holds numbers. The quick runs go in two lanes side by
+side: the ones that launch DDS processes one after the other (two launches at once on a busy 2-core machine
+starved an agent of its join), and the in-process ones beside them.
 """
 
 import concurrent.futures
@@ -21,8 +22,8 @@ sys.path.insert(0, str(REPO))
 from benchmarks.__main__ import BENCHMARKS  # noqa: E402
 
 NEEDS_ROOT = {'multihost'}
-#: The quick runs that take longest, started first.
-LONGEST = ('foxglove', 'distributed', 'cost', 'multihost', 'engine', 'attack', 'soak', 'bag')
+#: The quick runs that start DDS processes (launches, ping-pongs, replays): one at a time.
+LAUNCHING = {'distributed', 'cost', 'bag', 'foxglove', 'attack', 'multihost', 'soak'}
 
 
 def bench(*args, timeout=600):
@@ -59,12 +60,15 @@ def root_ok():
 
 @pytest.fixture(scope='module')
 def quick_runs(tmp_path_factory):
-    """{name: (finished process, its --out folder)} of every quick run, two at a time."""
-    names = sorted((b.name for b in BENCHMARKS if b.name not in NEEDS_ROOT or root_ok()),
-                   key=lambda n: LONGEST.index(n) if n in LONGEST else len(LONGEST))
+    """{name: (finished process, its --out folder)} of every quick run, in the two lanes."""
+    names = [b.name for b in BENCHMARKS if b.name not in NEEDS_ROOT or root_ok()]
     outs = {name: tmp_path_factory.mktemp(name) for name in names}
+
+    def lane(members):
+        return {n: bench(n, '--quick', '--json', '--out', str(outs[n])) for n in members}
     with concurrent.futures.ThreadPoolExecutor(2) as pool:
-        procs = dict(zip(names, pool.map(lambda n: bench(n, '--quick', '--json', '--out', str(outs[n])), names)))
+        lanes = [pool.submit(lane, [n for n in names if (n in LAUNCHING) == launching]) for launching in (True, False)]
+        procs = {**lanes[0].result(), **lanes[1].result()}
     return {name: (procs[name], outs[name]) for name in names}
 
 
