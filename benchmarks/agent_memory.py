@@ -1,6 +1,6 @@
 """Resident memory of every process of a launch over a whole run, one agent a process and K agents a process.
 
-    .venv/bin/python benchmarks/agent_memory.py [--algorithm krishna] [--case known] [--steps 1000] [--k 1 5]
+    .venv/bin/python benchmarks/agent_memory.py [--algorithm krishna] [--case known] [--steps 1000] [--warmup W] [--k 1 5]
 
 Each K is one whole `mtd launch` of the standard scenario (seed 1). Every
 process's RSS is sampled every --period seconds from the moment it starts
@@ -20,11 +20,13 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+from tables import markdown
 
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario
 
 MIB = 2 ** 20
+BOUND_MB = 250              # issue #20: a Krishna agent at K = 1 stays under 250 MB (10**6 bytes)
 NODES = ('world', 'evaluator', 'foxglove')
 
 
@@ -34,7 +36,7 @@ def group_ids(name):
     return int(first), int(last) + 1
 
 
-def sampled_launch(scenario, algorithm, case, steps, seed, k, period, workdir):
+def sampled_launch(scenario, algorithm, case, steps, warmup, seed, k, period, workdir):
     """{process name: [RSS MiB samples]} of one whole launch; SystemExit if the run is not whole or not == sim."""
     from mtd_bringup.launch import launch_run
     samples, stop = {}, threading.Event()
@@ -55,7 +57,7 @@ def sampled_launch(scenario, algorithm, case, steps, seed, k, period, workdir):
     path = Path(workdir) / f'{scenario.name}.yaml'
     path.write_text(scenario.text, encoding='utf-8')
     try:
-        summary = launch_run(scenario, str(path), case, algorithm, seed, 0, steps, scenario.warmup, None,
+        summary = launch_run(scenario, str(path), case, algorithm, seed, 0, steps, warmup, None,
                              on_start=on_start, agents_per_process=k, startup_timeout=300.0)
     finally:
         stop.set()
@@ -63,7 +65,7 @@ def sampled_launch(scenario, algorithm, case, steps, seed, k, period, workdir):
         raise SystemExit(f'agent_memory.py: K={k}: not a whole run (dead {summary["dead"]}, '
                          f'missing {summary.get("missing")})')
     counts = np.array(summary['counts']).reshape(-1, scenario.n_sensors + 1)
-    sim = run_once(scenario, case, algorithm, seed, 0, steps, scenario.warmup).counts
+    sim = run_once(scenario, case, algorithm, seed, 0, steps, warmup).counts
     if not np.array_equal(counts, sim):
         raise SystemExit(f'agent_memory.py: K={k}: the launch differs from mtd sim')
     return samples
@@ -75,19 +77,30 @@ def main():
     parser.add_argument('--algorithm', default='krishna')
     parser.add_argument('--case', default='known')
     parser.add_argument('--steps', type=int, default=1000)
+    parser.add_argument('--warmup', type=int, default=None, help="warm-up steps (default: the scenario's)")
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--k', type=int, nargs='+', default=[1, 5], help='agents a process, one launch each')
     parser.add_argument('--period', type=float, default=0.5, help='seconds between two samples')
     args = parser.parse_args()
     scenario = load_scenario(args.scenario)
-    print(f'{"K":>2} {"process":<14} {"agents":>6} {"samples":>7} {"peak MiB":>9} {"end MiB":>8} {"peak/agent":>10}')
+    warmup = scenario.warmup if args.warmup is None else args.warmup
+    agents, nodes = [], []
     for k in args.k:
         with tempfile.TemporaryDirectory(prefix='mtd-memory-') as workdir:
-            samples = sampled_launch(scenario, args.algorithm, args.case, args.steps, args.seed, k, args.period, workdir)
+            samples = sampled_launch(scenario, args.algorithm, args.case, args.steps, warmup, args.seed, k,
+                                     args.period, workdir)
         for name, rss in sorted(samples.items()):
-            agents = len(range(*group_ids(name))) if name.startswith('agents_') else int(name not in NODES)
-            per_agent = f'{max(rss) / agents:10.0f}' if agents else f'{"":>10}'
-            print(f'{k:>2} {name:<14} {agents:>6} {len(rss):>7} {max(rss):9.0f} {rss[-1]:8.0f} {per_agent}', flush=True)
+            row = [k, name, len(rss), f'{max(rss):.0f}', f'{rss[-1]:.0f}']
+            if name in NODES:
+                nodes.append(row)
+                continue
+            held = len(range(*group_ids(name))) if name.startswith('agents_') else 1
+            per_agent = max(rss) / held * MIB / 1e6
+            agents.append([*row[:2], held, *row[2:], f'{per_agent:.0f}', f'{per_agent / BOUND_MB:.3f}'])
+    print(markdown(['K', 'process', 'agents', 'samples', 'peak MiB', 'end MiB', 'peak MB an agent',
+                    f'/ {BOUND_MB} MB'], agents))
+    print()
+    print(markdown(['K', 'process', 'samples', 'peak MiB', 'end MiB'], nodes))
     return 0
 
 
