@@ -14,6 +14,7 @@ the targets the peers saw, nearest first, with a mask).
 
 import numpy as np
 
+from . import encoding_kernels
 from .packets import PeerMessage
 
 #: What a sensor's message carries in the environment and for the `policy` algorithm.
@@ -48,11 +49,14 @@ class Encoding:
         self.bounds = dict(sorted(bounds.items()))
         self.keys = tuple(self.bounds)
         self.size = sum(low.size for low, _ in self.bounds.values())
-        #: others[i]: the sensor ids of sensor i's peer slots, in slot order.
-        self.others = np.array([[j for j in range(peers + 1) if j != i] for i in range(peers + 1)],
-                               dtype=int).reshape(peers + 1, peers)
         ends = np.cumsum([0] + [low.size for low, _ in self.bounds.values()])
         self._layout = [(k, ends[i], ends[i + 1], low.shape) for i, (k, (low, _)) in enumerate(self.bounds.items())]
+        self._starts = {k: int(a) for k, a, _, _ in self._layout}
+        #: The kernel's peers when no message arrived: none sent.
+        self._nobody = (np.zeros((info.n_sensors, 2)), np.zeros(info.n_sensors, dtype=bool))
+        #: Where the kernel writes each part of a row (encoding_kernels.POSITION ...).
+        self._at = np.array([self._starts[k] for k in ('position', 'n_targets', 'targets', 'target_mask', 'peers',
+                                                       'peer_mask')] + [self.target_slots], dtype=np.int64)
 
     @staticmethod
     def flat_size(n_sensors, target_slots, share='position'):
@@ -61,72 +65,63 @@ class Encoding:
 
     def encode(self, obs, flat=False):
         """{key: float64 array} of one Observation, in `keys` order; with `flat`, the one vector of `flatten`."""
-        return self.encode_many([obs], flat)[0]
+        vectors = np.zeros((1, self.size))
+        positions = np.array(obs.position, dtype=float).reshape(1, 2)
+        rows = np.array(obs.targets, dtype=float).reshape(-1, 5)        # a writeable C array: the kernel's one type
+        self._fill(vectors, obs.sensor_id, positions, rows, np.ones((1, len(rows)), dtype=bool), obs.peers)
+        if self.share == 'targets':
+            self._peer_targets(vectors, 0, positions[0], obs.peers)
+        return self._rows(vectors, flat)[0]
 
-    def encode_many(self, observations, flat=False):
-        """`encode` of each of `observations`: the rows of one (n, size) array, filled together."""
-        vectors, part = self._parts(observations)
-        for i, o in enumerate(observations):
-            for msg in o.peers:
-                slot = msg.sensor_id - (msg.sensor_id > o.sensor_id)
-                part['peers'][i, slot] = msg.position
-                part['peer_mask'][i, slot] = 1.0
-        return self._finish(observations, vectors, part, flat)
+    def encode_step(self, snap, inbox, flat=False):
+        """`encode` of every sensor's Observation of the Snapshot `snap`, whose peers are `inbox` less its own message.
 
-    def encode_step(self, observations, inbox, flat=False):
-        """`encode_many` of every sensor's Observation of one step, whose peers are `inbox` less its own message.
-
-        What `engine.observation` gives: the environment's fast path, the
-        peers of all sensors filled from the one inbox at once.
+        What `engine.observation(snap, i, inbox)` gives, encoded without
+        making it: the environment's fast path, all sensors filled from the
+        snapshot's arrays in one kernel call.
         """
-        vectors, part = self._parts(observations)
-        if inbox:
-            positions, sent = np.zeros((len(self.others), 2)), np.zeros(len(self.others))
-            for msg in inbox:
-                positions[msg.sensor_id] = msg.position
-                sent[msg.sensor_id] = 1.0
-            part['peers'][:] = positions[self.others]
-            part['peer_mask'][:] = sent[self.others]
-        return self._finish(observations, vectors, part, flat)
-
-    def _parts(self, observations):
-        """A zero (n, size) array and {key: its (n, ...) view}, with the positions and target counts filled."""
-        n = len(observations)
+        n = len(snap.sensors)
         vectors = np.zeros((n, self.size))
-        part = {k: vectors[:, a:b].reshape((n,) + shape) for k, a, b, shape in self._layout}
-        part['position'][:] = [o.position for o in observations]
-        part['n_targets'][:, 0] = [len(o.targets) for o in observations]
-        return vectors, part
+        self._fill(vectors, 0, snap.sensors, snap.targets, snap.seen, inbox)
+        if self.share == 'targets':
+            for i in range(n):
+                self._peer_targets(vectors, i, snap.sensors[i], [m for m in inbox if m.sensor_id != i])
+        return self._rows(vectors, flat)
 
-    def _finish(self, observations, vectors, part, flat):
-        """Fill the target slots (and the peers' targets), and hand back the rows or their mappings."""
-        positions = part['position']
-        for i, o in enumerate(observations):
-            self._slots(o.targets, positions[i], part['targets'][i], part['target_mask'][i])
-            if self.share == 'targets':
-                seen = [np.asarray(m.targets, dtype=float).reshape(-1, 5) for m in o.peers]
-                seen = np.concatenate(seen) if seen else np.zeros((0, 5))
-                _, first = np.unique(seen[:, 0], return_index=True)
-                self._slots(seen[np.sort(first)], positions[i], part['peer_targets'][i], part['peer_target_mask'][i])
+    def _fill(self, vectors, first, positions, rows, select, messages):
+        """The rows of `vectors` for sensors `first`, `first + 1` ... at `positions`, seeing `rows` where `select`;
+        the peers' positions are the last of `messages` from each sensor."""
+        sent_positions, sent = self._nobody
+        if messages:
+            sent_positions, sent = np.zeros((self.info.n_sensors, 2)), np.zeros(self.info.n_sensors, dtype=bool)
+            for msg in messages:
+                sent_positions[msg.sensor_id] = msg.position
+                sent[msg.sensor_id] = True
+        encoding_kernels.encode(vectors, self._at, int(first), positions, rows, select, sent_positions, sent)
+
+    def _peer_targets(self, vectors, r, position, messages):
+        """Row r's slots of the targets its peers' `messages` saw: each target once (its first row), nearest first."""
+        seen = [np.asarray(m.targets, dtype=float).reshape(-1, 5) for m in messages]
+        seen = np.concatenate(seen) if seen else np.zeros((0, 5))
+        _, first = np.unique(seen[:, 0], return_index=True)
+        encoding_kernels.peer_target_slots(vectors, r, self._starts['peer_targets'], self._starts['peer_target_mask'],
+                                           self.target_slots, position[0], position[1], seen[np.sort(first)])
+
+    def _rows(self, vectors, flat):
+        """The rows of `vectors` as the env hands them out: the vectors, or {key: view of the row} in `keys` order."""
         if flat:
             return list(vectors)
-        return [{k: part[k][i] for k in self.keys} for i in range(len(observations))]
+        out = [{} for _ in range(len(vectors))]
+        for key, a, b, shape in self._layout:
+            part = vectors[:, a:b] if len(shape) == 1 else vectors[:, a:b].reshape((len(vectors),) + shape)
+            for mapping, view in zip(out, part):
+                mapping[key] = view
+        return out
 
     def message(self, obs):
         """What a sensor sends its peers after deciding: its position, and with `share='targets'` what it sees."""
         targets = obs.targets if self.share == 'targets' else np.zeros((0, 5))
         return PeerMessage(sensor_id=obs.sensor_id, step=obs.step, position=tuple(obs.position), targets=targets)
-
-    def _slots(self, rows, position, slots, mask):
-        """Fill `slots` with x, y, vx, vy of the rows nearest `position`, nearest first, and `mask` with 1s."""
-        n = len(rows)
-        if n == 1:
-            slots[0], mask[0] = rows[0, 1:5], 1.0
-        elif n:
-            d = np.hypot(rows[:, 1] - position[0], rows[:, 2] - position[1])
-            keep = np.argsort(d, kind='stable')[:self.target_slots]
-            slots[:len(keep)] = rows[keep, 1:5]
-            mask[:len(keep)] = 1.0
 
     def flatten(self, encoded):
         """One float64 vector of `size`: the arrays in `keys` order, each row-major (gymnasium.spaces.flatten)."""

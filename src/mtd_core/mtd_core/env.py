@@ -142,7 +142,7 @@ class MtdEnv(ParallelEnv):
         self.observations = [observation(snap, i, self.inbox) for i in range(len(self.possible_agents))]
         if self.render_mode == 'rgb_array':
             self.trails.append(snap.sensors)
-        obs = dict(zip(self.possible_agents, self.encoding.encode_step(self.observations, self.inbox, self.flat)))
+        obs = dict(zip(self.possible_agents, self.encoding.encode_step(snap, self.inbox, self.flat)))
         info = {'step': snap.step, 'counts': self.counts.copy()}
         return obs, dict.fromkeys(self.possible_agents, info)     # one mapping, the same for every agent
 
