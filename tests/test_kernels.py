@@ -18,6 +18,10 @@ from hypothesis import strategies as st
 
 from mtd_core import geometry, geometry_kernels
 from mtd_core.algorithms import REGISTRY, WorldInfo, parker, parker_kernels, sj_regions
+from mtd_core.algorithms.base import Observation
+from mtd_core.encoding import Encoding
+from mtd_core.engine import observation, transmit, warm_up
+from mtd_core.packets import PeerMessage
 from mtd_core.scenario import load_scenario
 from mtd_core.world import World
 
@@ -356,3 +360,75 @@ def test_locate_equals_the_numpy_code(points, config):
     for p in rows:
         got = regions.locate(p)
         assert type(got) is int and got == _numpy_locate(regions, p)
+
+
+def _numpy_encode(encoding, obs):
+    """The flat encoding of one Observation as encoding.py computed it in numpy, a distance sort per sensor."""
+    vector = np.zeros(encoding.size)
+    part = {k: vector[a:b].reshape(shape) for k, a, b, shape in encoding._layout}
+    part['position'][:] = obs.position
+    part['n_targets'][0] = len(obs.targets)
+    for msg in obs.peers:
+        slot = msg.sensor_id - (msg.sensor_id > obs.sensor_id)
+        part['peers'][slot] = msg.position
+        part['peer_mask'][slot] = 1.0
+
+    def slots(rows, position, slots, mask):
+        if len(rows):
+            d = np.hypot(rows[:, 1] - position[0], rows[:, 2] - position[1])
+            keep = np.argsort(d, kind='stable')[:encoding.target_slots]
+            slots[:len(keep)] = rows[keep, 1:5]
+            mask[:len(keep)] = 1.0
+
+    slots(np.asarray(obs.targets, dtype=float).reshape(-1, 5), part['position'], part['targets'], part['target_mask'])
+    if encoding.share == 'targets':
+        seen = [np.asarray(m.targets, dtype=float).reshape(-1, 5) for m in obs.peers]
+        seen = np.concatenate(seen) if seen else np.zeros((0, 5))
+        _, first = np.unique(seen[:, 0], return_index=True)
+        slots(seen[np.sort(first)], part['position'], part['peer_targets'], part['peer_target_mask'])
+    return vector
+
+
+# Targets crowd a few spots, so equal and nearly equal distances (ties for the stable sort) come up; inf and NaN too.
+SPOT = st.one_of(st.sampled_from([0.0, -0.0, 1.0, -1.0, 2.0, 3.0, np.inf, np.nan]), st.floats(-1e3, 1e3),
+                 st.floats(-1e300, 1e300))
+TARGET_ROWS = st.lists(st.tuples(st.integers(0, 9).map(float), SPOT, SPOT, COORD, COORD), max_size=14).map(
+    lambda rows: np.array(rows, dtype=float).reshape(-1, 5))
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), st.integers(1, 4), st.sampled_from([1, 3, 8]), st.sampled_from(['position', 'targets']))
+def test_encode_equals_the_numpy_code(data, n_sensors, target_slots, share):
+    info = dataclasses.replace(WorldInfo.from_scenario(load_scenario('standard')), n_sensors=n_sensors)
+    encoding = Encoding(info, target_slots, share)
+    me = data.draw(st.integers(0, n_sensors - 1))
+    others = data.draw(st.lists(st.sampled_from([j for j in range(n_sensors) if j != me] or [None]), unique=True))
+    peers = tuple(PeerMessage(sensor_id=j, step=3, position=data.draw(st.tuples(COORD, COORD)),
+                              targets=data.draw(TARGET_ROWS)) for j in others if j is not None)
+    obs = Observation(step=4, sensor_id=me, position=np.array(data.draw(st.tuples(COORD, COORD))),
+                      targets=data.draw(TARGET_ROWS), peers=peers)
+    with np.errstate(all='ignore'):
+        expected = _numpy_encode(encoding, obs)
+        flat, mapping = encoding.encode(obs, flat=True), encoding.encode(obs)
+    assert same(flat, expected)
+    assert list(mapping) == list(encoding.keys) and same(encoding.flatten(mapping), expected)
+
+
+@pytest.mark.parametrize('case', ['known', 'unknown'])
+def test_encode_step_equals_the_numpy_code_of_each_observation_of_a_world(case):
+    scenario = load_scenario('obstacles8')
+    world = World(scenario, case, np.random.default_rng(4))
+    warm_up(world, 500)
+    rng = np.random.default_rng(5)
+    encoding = Encoding(WorldInfo.from_scenario(scenario), 1, 'targets')
+    inbox, seen = [], 0
+    for _ in range(200):
+        snap = world.observe()
+        observations = [observation(snap, i, inbox) for i in range(scenario.n_sensors)]
+        got = encoding.encode_step(snap, inbox, flat=True)
+        for o, vector in zip(observations, got):
+            assert same(vector, _numpy_encode(encoding, o))
+        seen += sum(len(o.targets) > 1 for o in observations)
+        inbox = transmit([encoding.message(o) for o in observations if rng.random() < 0.7])
+        world.advance(rng.uniform(-scenario.sensor_speed, scenario.sensor_speed, (scenario.n_sensors, 2)))
+    assert seen, 'no sensor ever saw more targets than the slots'

@@ -4,13 +4,15 @@
 run (a grid worker, a sensor agent) compiles at its first step: a short run
 of each bundled algorithm with kernels of its own or the world's, in both
 cases, on a scenario with obstacles, calls each kernel with the argument
-types real runs give it (the policy algorithm runs the world's kernels only,
-and needs a weights file).
+types real runs give it, and a short episode of the learning env with the
+peers' targets shared calls the encoding's kernels (the policy algorithm
+runs those and the world's, and needs a weights file).
 """
 
 import time
 
 from . import engine
+from .env import MtdEnv
 from .scenario import CASES, load_scenario
 
 ALGORITHMS = ('stationary', 'random', 'local', 'parker', 'sj', 'krishna')
@@ -22,6 +24,12 @@ def main():
     for algorithm in ALGORITHMS:
         for case in CASES:
             engine.run_once(scenario, case, algorithm, seed=1, run=0, steps=40, warmup=40)
+    for case in CASES:
+        env = MtdEnv(scenario, case, share='targets', steps=40, warmup=40)
+        env.reset(seed=1)
+        while env.agents:
+            env.step({})
+        env.encoding.encode(env.observations[0])
     print(f'mtd_core kernels compiled and cached in {time.perf_counter() - start:.1f} s')
 
 

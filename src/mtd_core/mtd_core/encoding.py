@@ -52,6 +52,8 @@ class Encoding:
         ends = np.cumsum([0] + [low.size for low, _ in self.bounds.values()])
         self._layout = [(k, ends[i], ends[i + 1], low.shape) for i, (k, (low, _)) in enumerate(self.bounds.items())]
         self._starts = {k: int(a) for k, a, _, _ in self._layout}
+        #: A row of the flat encoding as a record: one float64 field of its shape per key, in `keys` order.
+        self._record = np.dtype([(k, np.float64, shape) for k, _, _, shape in self._layout])
         #: The kernel's peers when no message arrived: none sent.
         self._nobody = (np.zeros((info.n_sensors, 2)), np.zeros(info.n_sensors, dtype=bool))
         #: Where the kernel writes each part of a row (encoding_kernels.POSITION ...).
@@ -108,13 +110,17 @@ class Encoding:
                                            self.target_slots, position[0], position[1], seen[np.sort(first)])
 
     def _rows(self, vectors, flat):
-        """The rows of `vectors` as the env hands them out: the vectors, or {key: view of the row} in `keys` order."""
+        """The rows of `vectors` as the env hands them out: the vectors, or {key: view of the row} in `keys` order.
+
+        The mappings' arrays are the fields of the rows seen as records of
+        `_record`, each key's (n, ...) array one view.
+        """
         if flat:
             return list(vectors)
+        records = vectors.view(self._record)[:, 0]
         out = [{} for _ in range(len(vectors))]
-        for key, a, b, shape in self._layout:
-            part = vectors[:, a:b] if len(shape) == 1 else vectors[:, a:b].reshape((len(vectors),) + shape)
-            for mapping, view in zip(out, part):
+        for key in self.keys:
+            for mapping, view in zip(out, records[key]):
                 mapping[key] = view
         return out
 

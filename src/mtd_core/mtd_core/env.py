@@ -35,18 +35,26 @@ from .world import World
 
 
 def k1_reward(counts):
-    """The team reward: the fraction of the targets in the area seen by exactly one sensor (the paper's k = 1)."""
-    total = counts.sum()
-    return float(counts[1] / total) if total else 0.0
+    """The team reward: the fraction of the targets in the area seen by exactly one sensor (the paper's k = 1).
+
+    In Python ints (a tenth of numpy's time on six counts): the quotient
+    is the same float, both divisions being IEEE's of the exact counts.
+    """
+    counts = counts.tolist()
+    total = sum(counts)
+    return counts[1] / total if total else 0.0
 
 
 def seen_reward(counts):
     """The fraction of the targets in the area that at least one sensor sees (Parker's A over the targets present)."""
-    total = counts.sum()
-    return float(1.0 - counts[0] / total) if total else 0.0
+    counts = counts.tolist()
+    total = sum(counts)
+    return 1.0 - counts[0] / total if total else 0.0
 
 
 REWARDS = {'k1': k1_reward, 'seen': seen_reward}
+#: The action of an agent left out of `step`'s actions.
+STAY = (0.0, 0.0)
 
 
 class MtdEnv(ParallelEnv):
@@ -115,10 +123,10 @@ class MtdEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError('the episode is over: call reset()')
-        commands = np.array([actions.get(a, (0.0, 0.0)) for a in self.possible_agents], dtype=float).reshape(-1, 2)
+        commands = np.array([actions.get(a, STAY) for a in self.possible_agents], dtype=float)     # World.advance checks it
         if messages is None:
             messages = {a: self.encoding.message(o) for a, o in zip(self.possible_agents, self.observations)}
-        outbox = [messages[a] for a in self.possible_agents if messages.get(a) is not None]
+        outbox = [m for m in map(messages.get, self.possible_agents) if m is not None]
         self.peer_bytes = sum(wire_size(m) for m in outbox)
         self.inbox = transmit(outbox)
         self.world.advance(commands)
