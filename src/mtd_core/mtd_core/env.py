@@ -28,7 +28,6 @@ from pettingzoo import ParallelEnv
 from .algorithms.base import WorldInfo
 from .encoding import Encoding
 from .engine import make_agents, observation, transmit, warm_up, world_rng
-from .packets import wire_size
 from .scenario import CASES, check_algorithm, load_scenario
 from .scene import draw_scene
 from .world import World
@@ -127,7 +126,6 @@ class MtdEnv(ParallelEnv):
         if messages is None:
             messages = {a: self.encoding.message(o) for a, o in zip(self.possible_agents, self.observations)}
         outbox = [m for m in map(messages.get, self.possible_agents) if m is not None]
-        self.peer_bytes = sum(wire_size(m) for m in outbox)
         self.inbox = transmit(outbox)
         self.world.advance(commands)
         self.measured += 1
