@@ -99,6 +99,29 @@ def test_the_flat_observation_is_gymnasium_flatten_of_the_dict_and_holds_only_th
     assert not np.array_equal(o['peers'], np.delete(env.snapshot.sensors, i, axis=0))   # a step old
 
 
+@pytest.mark.parametrize('share', ['position', 'targets'])
+def test_the_default_messages_are_the_encodings_message_of_each_observation(standard, share):
+    env = MtdEnv(standard, 'unknown', steps=STEPS, share=share)          # the scenario's warm-up: targets to share
+    told = MtdEnv(standard, 'unknown', steps=STEPS, share=share)
+    env.reset(seed=5)
+    told.reset(seed=5)
+    shared = 0
+    for step in range(40):
+        actions = {a: np.array([2.0, -1.0 if step % 3 else 1.0]) for a in env.agents}
+        obs, *_ = env.step(actions)             # its own messages from its snapshot, its Observations never made
+        assert env._observations is None
+        told_obs, *_ = told.step(actions, {a: told.encoding.message(o)
+                                           for a, o in zip(told.possible_agents, told.observations)})
+        for a in env.possible_agents:
+            assert all(np.array_equal(obs[a][k], told_obs[a][k]) for k in told_obs[a])
+        assert len(env.inbox) == len(told.inbox) == standard.n_sensors
+        for mine, theirs in zip(env.inbox, told.inbox):
+            assert (mine.sensor_id, mine.step, mine.position) == (theirs.sensor_id, theirs.step, theirs.position)
+            np.testing.assert_array_equal(mine.targets, theirs.targets)
+            shared += len(mine.targets)
+    assert (shared > 0) == (share == 'targets')
+
+
 def test_render_draws_the_scene_as_an_rgb_array(standard):
     env = MtdEnv(standard, 'known', steps=STEPS, warmup=WARMUP, render_mode='rgb_array')
     env.reset(seed=1)

@@ -131,6 +131,12 @@ class Encoding:
         targets = obs.targets if self.share == 'targets' else np.zeros((0, 5))
         return PeerMessage(sensor_id=obs.sensor_id, step=obs.step, position=tuple(obs.position), targets=targets)
 
+    def messages_of(self, snap):
+        """`message` of every sensor's Observation of the Snapshot `snap`, without making the Observations."""
+        return [PeerMessage(sensor_id=i, step=snap.step, position=tuple(position),
+                            targets=snap.visible_targets(i) if self.share == 'targets' else np.zeros((0, 5)))
+                for i, position in enumerate(snap.sensors)]
+
     def flatten(self, encoded):
         """One float64 vector of `size`: the arrays in `keys` order, each row-major (gymnasium.spaces.flatten)."""
         return np.concatenate([np.asarray(encoded[k], dtype=float).ravel() for k in self.keys])

@@ -84,6 +84,7 @@ class MtdEnv(ParallelEnv):
         self.encoding = Encoding(self.info, target_slots, share)
         self.possible_agents = [f'sensor_{i}' for i in range(self.scenario.n_sensors)]
         self.agents = []
+        self._observations = None
         self.seed, self.run = int(seed), -1
         box = functools.partial(spaces.Box, dtype=np.float64)
         self._observation_space = box(*(np.concatenate([b.ravel() for b in bounds])
@@ -92,6 +93,18 @@ class MtdEnv(ParallelEnv):
         v = self.scenario.sensor_speed
         self._action_spaces = {a: box(-v, v, shape=(2,)) for a in self.possible_agents}
         self._observation_spaces = {a: self._observation_space for a in self.possible_agents}
+
+    @property
+    def observations(self):
+        """The raw Observations of this state, in sensor order: what the bundled algorithms decide on.
+
+        Made on first use in a state, so that a learner's policy, which reads
+        the encodings alone, does not pay for them.
+        """
+        if self._observations is None:
+            snap = self.snapshot
+            self._observations = [observation(snap, i, self.inbox) for i in range(len(self.possible_agents))]
+        return self._observations
 
     def observation_space(self, agent):
         return self._observation_spaces[agent]
@@ -124,7 +137,7 @@ class MtdEnv(ParallelEnv):
             raise RuntimeError('the episode is over: call reset()')
         commands = np.array([actions.get(a, STAY) for a in self.possible_agents], dtype=float)     # World.advance checks it
         if messages is None:
-            messages = {a: self.encoding.message(o) for a, o in zip(self.possible_agents, self.observations)}
+            messages = dict(zip(self.possible_agents, self.encoding.messages_of(self.snapshot)))
         outbox = [m for m in map(messages.get, self.possible_agents) if m is not None]
         self.inbox = transmit(outbox)
         self.world.advance(commands)
@@ -144,8 +157,7 @@ class MtdEnv(ParallelEnv):
         snap = self.world.observe()
         self.snapshot = snap
         self.counts = snap.detection_counts()
-        #: The raw Observations of this state, in sensor order: what the bundled algorithms decide on.
-        self.observations = [observation(snap, i, self.inbox) for i in range(len(self.possible_agents))]
+        self._observations = None
         if self.render_mode == 'rgb_array':
             self.trails.append(snap.sensors)
         obs = dict(zip(self.possible_agents, self.encoding.encode_step(snap, self.inbox, self.flat)))
