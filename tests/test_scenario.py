@@ -53,6 +53,7 @@ BAD = {
     'unknown target obstacle': (STANDARD + 'unknown_target_obstacle: jump\n', "field 'unknown_target_obstacle': must be one of stay, follow"),
     'unknown target wall': (STANDARD + 'unknown_target_wall: bounce\n', "field 'unknown_target_wall': must be one of leave, stay"),
     'sj urgency': (STANDARD + 'algorithms: {sj: {urgency: fast}}\n', "field 'algorithms.sj.urgency': must be one of surplus, ratio"),
+    'sj peers': (STANDARD + 'algorithms: {sj: {peers: none}}\n', "field 'algorithms.sj.peers': must be one of use, ignore"),
     'boolean as number': (_replace('steps: 1000', 'steps: true'), "field 'steps': must be a number"),
     'negative size': (_replace('area: 600.0', 'area: -600'), "field 'area': must be positive"),
     'zero fov': (_replace(FOV_LINE, 'fov: {shape: square, side: 0}'), "field 'fov.side': must be positive"),

@@ -8,7 +8,7 @@ from mtd_core.algorithms import REGISTRY, WorldInfo
 from mtd_core.algorithms.base import Observation
 from mtd_core.algorithms.sj_regions import build_regions
 from mtd_core.packets import PeerMessage
-from mtd_core.scenario import load_scenario
+from mtd_core.scenario import load_scenario, with_overrides
 
 AREA, FOV, SPEED = 600.0, 60.0, 3.0
 
@@ -187,3 +187,29 @@ def test_remembering_what_was_seen_keeps_a_count_only_where_no_sensor_stands():
     for _ in range(10):
         algo.decide(observe(pos))                  # its own region is seen empty; the peer's is no longer seen
     assert algo.remembered[here] == 0 and algo.remembered[there] == pytest.approx(1.0, rel=1e-9)
+
+
+def test_without_packets_it_decides_as_if_no_peer_had_sent_any_and_sends_no_targets():
+    """`peers: ignore` (the ablation of the broadcast): the peers' targets, positions and goals change nothing."""
+    targets = [(1, 125.0, 110.0), (2, 125.0, 90.0)]
+    peers = [peer(1, (110.0, 100.0), targets=[(1, 125.0, 110.0), (9, 100.0, 500.0), (10, 105.0, 500.0)]),
+             peer(2, (130.0, 95.0), goal=(100.0, 500.0), targets=[(11, 110.0, 500.0)])]
+    alone, here = sj((100.0, 100.0), peers='ignore', replan_probability=1.0)
+    heard, _ = sj((100.0, 100.0), replan_probability=1.0)
+    lonely, _ = sj((100.0, 100.0), replan_probability=1.0)
+    differs = 0
+    for _ in range(20):
+        command = alone.decide(observe(here, targets, peers))
+        assert command == pytest.approx(lonely.decide(observe(here, targets)))
+        differs += heard.decide(observe(here, targets, peers)) != pytest.approx(command)
+    assert differs                                                       # the default does hear them
+    message = alone.message(observe(here, targets))
+    assert message.targets.shape == (0, 5) and message.position == (100.0, 100.0)
+    assert len(heard.message(observe(here, targets)).targets) == 2
+    scenario = load_scenario('standard')
+    default = engine.run_once(scenario, 'unknown', 'sj', seed=1, steps=200, warmup=300)
+    ablated = engine.run_once(with_overrides(scenario, {'algorithms.sj.peers': 'ignore'}), 'unknown', 'sj',
+                              seed=1, steps=200, warmup=300)
+    assert not np.array_equal(default.counts, ablated.counts)
+    assert (ablated.peer_bytes == ablated.peer_bytes[0]).all()          # positions and goals only, no target rows
+    assert ablated.peer_bytes.sum() < default.peer_bytes.sum()

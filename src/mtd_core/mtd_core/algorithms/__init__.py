@@ -96,7 +96,7 @@ RANGES = {
 RANGES['local'] = {k: RANGES['parker'][k] for k in Local.defaults}
 RANGES['sj']['memory'] = (0.0, 1e6)
 #: The values a text parameter may take, where it names a choice (any other text parameter is a free text: a file name).
-CHOICES = {'sj': {'urgency': ('surplus', 'ratio'), 'remember': ('max', 'seen')}}
+CHOICES = {'sj': {'urgency': ('surplus', 'ratio'), 'remember': ('max', 'seen'), 'peers': ('use', 'ignore')}}
 #: Parker's cut-offs are the corners of piecewise-linear profiles: each at most the next.
 ORDERED = {'parker': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2')), 'local': (('do1', 'do2', 'do3', 'do4'), ('dr1', 'dr2'))}
 #: Krishna's lattice nodes and density cells per side, SJ's grid cells per side.

@@ -52,7 +52,16 @@ No targets known anywhere: U then only counts sensors, so sensors spread to
 the emptiest, largest regions, and inside its region a sensor wanders (a
 random heading kept for a while, turned back before it leaves the region)
 to find targets.
+
+Without the broadcast (`peers: ignore`, the ablation of the paper's reason
+for SJ's lead; not a default) a sensor decides as if no packet had come: its
+densities hold only what it sees itself, and no teammate repels it or weighs
+down a shared target. It still sends its position and goal, without targets,
+because the agents of a distributed run step together on every live peer's
+message.
 """
+
+import dataclasses
 
 import numpy as np
 
@@ -81,6 +90,8 @@ class SukhatmeJung(Algorithm):
         'memory': 0.0,           # half-life in steps of each region's remembered target count (0: none)
         'remember': 'max',       # max: the higher of the count now and the remembered; seen: the count now where a
                                  # sensor stands, the remembered elsewhere
+        'peers': 'use',          # use: decide on the peers' packets too; ignore: on its own view alone (the ablation
+                                 # of the broadcast: no shared targets, sensor densities or teammate repulsion)
     }
 
     def __init__(self, sensor_id, info, params, rng):
@@ -103,6 +114,8 @@ class SukhatmeJung(Algorithm):
         self.decay = 0.5 ** (1.0 / params['memory']) if params['memory'] > 0 else 0.0
 
     def decide(self, obs):
+        if self.params['peers'] == 'ignore':
+            obs = dataclasses.replace(obs, peers=())
         pos = obs.position
         regions = self.regions
         here = regions.locate(pos)
@@ -138,11 +151,17 @@ class SukhatmeJung(Algorithm):
         return command
 
     def message(self, obs):
-        """Explicit cooperation: position, goal point and every target in view (id, x, y, vx, vy)."""
+        """Explicit cooperation: position, goal point and every target in view (id, x, y, vx, vy).
+
+        With `peers: ignore` no peer reads it, and it carries no targets: the
+        position and goal stay, since every agent of a distributed run waits
+        for a message from each live peer before it decides.
+        """
+        targets = obs.targets if self.params['peers'] == 'use' else ()
         return PeerMessage(self.sensor_id, step=obs.step,
                            position=(float(obs.position[0]), float(obs.position[1])),
                            goal=(float(self.goal_point[0]), float(self.goal_point[1])),
-                           targets=np.array(obs.targets, dtype=float).reshape(-1, 5))
+                           targets=np.array(targets, dtype=float).reshape(-1, 5))
 
     def densities(self, obs):
         """(N_T, N_R) per region: distinct targets reported, other sensors in or headed for it."""
