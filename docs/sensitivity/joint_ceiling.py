@@ -15,10 +15,16 @@ is called with few runs, one near the paper's number gets the most.
         --case unknown --out out/joint_ceiling.jsonl
     .venv/bin/python docs/sensitivity/joint_ceiling.py --paper ../shared/data/paper-table2a.csv \
         --report out/joint_ceiling.jsonl --plot docs/sensitivity/joint_ceiling.png
+    .venv/bin/python docs/sensitivity/joint_ceiling.py --paper ../shared/data/paper-table2a.csv --grid out/grid
 
 The output holds one JSON line per world, case and run (it resumes, and more
 runs can be added later with a higher --max-runs); --report prints the
-markdown table of every world, highest ceiling first.
+markdown table of every world, highest ceiling first (several files may be
+given). --grid reads a grid's runs (`mtd experiments --ceiling`) and sets each
+row of the paper's table against the mobile ceiling of its case: the rows
+whose seen fraction is above the ceiling's 95% interval no algorithm could
+reach in that world, and the MAE is given over all the numbers and over the
+rows that are not.
 """
 
 import argparse
@@ -70,7 +76,15 @@ def parse_reading(spec):
     key, _, values = spec.partition('=')
     if not key or not values:
         raise SystemExit(f'joint_ceiling: --reading {spec!r}: expected KEY=V1;V2 (values as YAML, ; between them)')
-    return key, [yaml.safe_load(v) for v in values.split(';')]
+    values = [yaml.safe_load(v) for v in values.split(';')]
+    return key, [as_value(key, v) for v in values]
+
+
+def as_value(key, value):
+    """Speeds and rates as floats (2 and 2.0 are one world), the warm-up as a whole number of steps."""
+    if isinstance(value, int) and not isinstance(value, bool) and key != 'warmup':
+        return float(value)
+    return value
 
 
 def worlds(readings):
@@ -82,13 +96,14 @@ def world_key(world, case, steps):
     return json.dumps([world, case, steps], sort_keys=True)
 
 
-def load(path):
-    """{world key: {run: row}} of the runs already in `path`."""
+def load(*paths):
+    """{world key: {run: row}} of the runs already in `paths`."""
     runs = {}
-    if Path(path).exists():
-        for line in Path(path).read_text().splitlines():
-            row = json.loads(line)
-            runs.setdefault(world_key(row['world'], row['case'], row['steps']), {})[row['run']] = row
+    for path in paths:
+        if Path(path).exists():
+            for line in Path(path).read_text().splitlines():
+                row = json.loads(line)
+                runs.setdefault(world_key(row['world'], row['case'], row['steps']), {})[row['run']] = row
     return runs
 
 
@@ -139,9 +154,9 @@ def search(args, best):
                   f'{call(mean, half, target)} {target:.2f}', flush=True)
 
 
-def cells(path, best):
+def cells(paths, best):
     out = []
-    for key, runs in load(path).items():
+    for key, runs in load(*paths).items():
         world, case, steps = json.loads(key)
         mean, half = interval([r['seen'] for r in runs.values()])
         out.append({'world': world, 'case': case, 'steps': steps, 'runs': len(runs), 'seen': mean, 'ci95': half,
@@ -193,6 +208,36 @@ def plot(rows, best, path):
     fig.savefig(path, dpi=110)
 
 
+def reachable(args, paper_path):
+    """Each row of the paper's table against the grid's mobile ceiling of its case (standard config), and the MAEs."""
+    paper = read_paper_table(paper_path)
+    runs = {}
+    for line in (Path(args.grid) / 'runs.jsonl').read_text().splitlines():
+        row = json.loads(line)
+        if row['config'] == 'standard' and not row.get('set'):
+            runs.setdefault((row['algorithm'], row['case']), {})[row['run']] = np.array(row['fractions'][:4])
+    ceiling = {case: interval([1.0 - f[0] for f in runs[('mobile_ceiling', case)].values()])
+               for case in ('known', 'unknown')}
+    print("| row | paper's seen | ours, seen | mobile ceiling, seen | paper above the ceiling by | reachable |")
+    print('|---|---|---|---|---|---|')
+    errors, reach_errors = [], []
+    for (algorithm, case), theirs in paper.items():
+        ours = np.mean(list(runs[(algorithm, case)].values()), axis=0)
+        mean, half = ceiling[case]
+        seen = 1.0 - theirs[0]
+        above = seen - mean
+        ok = seen <= mean + half
+        diffs = list(np.abs(ours - np.array(theirs)))
+        errors += diffs
+        if ok:
+            reach_errors += diffs
+        print(f'| {algorithm} ({case[0].upper()}) | {seen:.2f} | {1.0 - ours[0]:.3f} | {mean:.3f} ± {half:.3f} | '
+              f'{above:+.3f} | {"yes" if ok else "**no**"} |')
+    n_runs = min(len(r) for r in runs.values())
+    print(f'\nMAE over all {len(errors)} numbers: {np.mean(errors):.3f}; over the {len(reach_errors)} numbers of the '
+          f'rows at or below the mobile ceiling: {np.mean(reach_errors):.3f} ({n_runs} runs per cell)')
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--paper', required=True)
@@ -204,11 +249,14 @@ def main():
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--shard', default=None, metavar='I/N', help='run every N-th world from the I-th only')
     p.add_argument('--out', default='out/joint_ceiling.jsonl')
-    p.add_argument('--report', default=None, metavar='JSONL', help='print the table of these runs instead')
+    p.add_argument('--report', nargs='+', default=None, metavar='JSONL', help='print the table of these runs instead')
+    p.add_argument('--grid', default=None, metavar='OUT', help="the paper's rows against this grid's mobile ceiling")
     p.add_argument('--plot', default=None, metavar='PNG', help='with --report: the plot of every world')
     args = p.parse_args()
     best = paper_best(args.paper)
-    if args.report:
+    if args.grid:
+        reachable(args, args.paper)
+    elif args.report:
         report(args, best)
     else:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
