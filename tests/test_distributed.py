@@ -47,6 +47,18 @@ def test_distributed_run_equals_in_process_run(algorithm):
     np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, case, algorithm, 3))
 
 
+def test_sj_without_packets_runs_distributed_as_in_process(tmp_path):
+    """`peers: ignore` still sends a position-only message, so the agents keep their lockstep and equal the sim."""
+    text = resolve_path('standard').read_text() + 'algorithms: {sj: {peers: ignore}}\n'
+    path = tmp_path / 'sj_alone.yaml'
+    path.write_text(text)
+    scenario = load_scenario(str(path))
+    summary = launch_run(scenario, str(path), 'unknown', 'sj', 3, 0, STEPS, WARMUP, None)
+    assert summary['complete'] and summary['dead'] == [], summary['events']
+    assert not summary.get('short'), summary.get('short')          # no agent waited out a peer's message
+    np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, 'unknown', 'sj', 3))
+
+
 def test_a_node_told_an_unknown_executor_is_one_line_and_exit_2(domain):
     env = dict(isolated_env(domain), MTD_EXECUTOR='multithreaded')
     proc = subprocess.run([str(resolve_executable('mtd_sensor_agent', 'agent'))], env=env, capture_output=True,
