@@ -166,7 +166,8 @@ def cells(paths, best):
 
 def report(args, best):
     rows = cells(args.report, best)
-    keys = list(dict.fromkeys(k for c in rows for k in c['world']))
+    present = set(k for c in rows for k in c['world'])
+    keys = [k for k in READINGS['unknown'] if k in present] + sorted(present - set(READINGS['unknown']))
     print('| case | ' + ' | '.join(keys) + " | runs | mobile ceiling seen | paper's best | call |")
     print('|---|' + '---|' * len(keys) + '---|---|---|---|')
     for c in rows:
