@@ -16,7 +16,7 @@ from hypothesis import given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 
-from mtd_core import geometry, geometry_kernels
+from mtd_core import geometry, geometry_kernels, mobile_ceiling
 from mtd_core.algorithms import REGISTRY, WorldInfo, parker, parker_kernels, sj_regions
 from mtd_core.scenario import load_scenario
 from mtd_core.world import World
@@ -239,6 +239,70 @@ def test_skirt_obstacles_equals_the_numpy_code(data, segments):
         expected = _numpy_skirt_obstacles(t_numpy, follow_numpy, segments)
         got = world._skirt_obstacles(t)
     assert same(got, expected) and same(t, t_numpy) and same(world.target_follow, follow_numpy)
+
+
+# --- The mobile ceiling's rollouts (mobile_ceiling.py) ----------------------------------
+
+def _numpy_mobile_move_sensors(start, commands, area, vmax, obstacles):
+    norm = np.hypot(commands[:, 0], commands[:, 1])
+    scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)
+    target = np.clip(start + commands * scale[:, None], 0.0, area)
+    if not len(obstacles):
+        return target
+    hits = _numpy_segments_cross(start, target, obstacles)
+    rows = np.nonzero(hits.any(axis=1))[0]
+    if not len(rows):
+        return target
+    seg = obstacles[np.argmax(hits[rows], axis=1)]
+    d = seg[:, 2:4] - seg[:, 0:2]
+    d /= np.hypot(d[:, 0], d[:, 1])[:, None]
+    along = ((target[rows] - start[rows]) * d).sum(axis=1)
+    slide = np.clip(start[rows] + d * along[:, None], 0.0, area)
+    stuck = _numpy_segments_cross(start[rows], slide, obstacles).any(axis=1)
+    slide[stuck] = start[rows][stuck]
+    target[rows] = slide
+    return target
+
+
+def _numpy_step_ways(ways, a, tau, aim, start, area, vmax, obstacles):
+    ways = ways.copy()
+    for u in range(int(start.min()), ways.shape[1] - 1):
+        live = np.nonzero(start <= u)[0]
+        x = ways[live, u]
+        goal = np.where((u + 1 < tau[live])[:, None], aim[live], a[live, u + 1])
+        ways[live, u + 1] = _numpy_mobile_move_sensors(x, goal - x, area, vmax, obstacles)
+    return ways
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS, st.sampled_from([1.0, 600.0]), st.sampled_from([0.0, 0.5, 1.0, 3.0]))
+def test_the_mobile_ceilings_move_sensors_equals_its_numpy_code(data, segments, area, vmax):
+    start, commands = pairs(data.draw)
+    with np.errstate(all='ignore'):
+        expected = _numpy_mobile_move_sensors(start, commands, area, vmax, segments)
+        got = mobile_ceiling.move_sensors(start, commands, area, vmax, segments)
+    assert same(got, expected)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS, st.sampled_from([1.0, 600.0]), st.sampled_from([0.5, 3.0]))
+def test_the_mobile_ceilings_stepped_ways_equal_the_numpy_loop(data, segments, area, vmax):
+    """Ways stepped from their own start step, towards their aim before tau and along their anchor after."""
+    n, h = data.draw(st.integers(1, 5)), data.draw(st.integers(1, 6))
+    cell = st.one_of(st.sampled_from([0.0, -0.0, 0.5, 1.0, 3.0]), st.floats(-10.0, 610.0))
+    grid = st.lists(cell, min_size=n * (h + 1) * 2, max_size=n * (h + 1) * 2)
+    ways = np.array(data.draw(grid), dtype=float).reshape(n, h + 1, 2)
+    anchors = np.array(data.draw(grid), dtype=float).reshape(n, h + 1, 2)
+    aim = np.array(data.draw(st.lists(cell, min_size=2 * n, max_size=2 * n)), dtype=float).reshape(n, 2)
+    tau = np.array(data.draw(st.lists(st.integers(0, h + 1), min_size=n, max_size=n)), dtype=np.int64)
+    start = np.array(data.draw(st.lists(st.integers(0, h), min_size=n, max_size=n)), dtype=np.int64)
+    planner = mobile_ceiling.MobileCeiling(dataclasses.replace(load_scenario('standard'), area=area, sensor_speed=vmax),
+                                           'known')
+    planner.obstacles = segments
+    with np.errstate(all='ignore'):
+        expected = _numpy_step_ways(ways, anchors, tau, aim, start, area, vmax, segments)
+        got = planner.step_ways(ways, anchors, tau, aim, start)
+    assert same(got, expected)
 
 
 # --- Parker's forces (algorithms/parker.py) ----------------------------------------------

@@ -5,12 +5,13 @@ run (a grid worker, a sensor agent) compiles at its first step: a short run
 of each bundled algorithm with kernels of its own or the world's, in both
 cases, on a scenario with obstacles, calls each kernel with the argument
 types real runs give it (the policy algorithm runs the world's kernels only,
-and needs a weights file).
+and needs a weights file); and a short run of the mobile ceiling (`mtd
+experiments --ceiling`) in both cases.
 """
 
 import time
 
-from . import engine
+from . import engine, mobile_ceiling
 from .scenario import CASES, load_scenario
 
 ALGORITHMS = ('stationary', 'random', 'local', 'parker', 'sj', 'krishna')
@@ -22,6 +23,8 @@ def main():
     for algorithm in ALGORITHMS:
         for case in CASES:
             engine.run_once(scenario, case, algorithm, seed=1, run=0, steps=40, warmup=40)
+    for case in CASES:
+        mobile_ceiling.run_once(scenario, case, seed=1, run=0, steps=40, warmup=40)
     print(f'mtd_core kernels compiled and cached in {time.perf_counter() - start:.1f} s')
 
 

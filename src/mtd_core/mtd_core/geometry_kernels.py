@@ -138,24 +138,32 @@ def bounce(start, velocity, segments):
 
 
 @njit
-def move_sensors(start, commands, area, vmax, segments):
-    """`World._move_sensors`: each command clamped to `vmax`, the move clipped to the area; a move that meets
-    an obstacle slides along the first one it meets, or stays if the slide meets one too."""
+def move_sensor(sx, sy, cx, cy, area, vmax, segments, fused):
+    """One sensor's move from (sx, sy) by command (cx, cy) under `World._move_sensors`'s rule: the command clamped
+    to `vmax`, the move clipped to the area; a move that meets an obstacle slides along the first one it meets,
+    or stays if the slide meets one too. The slide's length is the move's dot product with the obstacle's
+    direction: `fused` as `np.dot` rounds it (the world), else each product rounded and added to 0.0 in turn
+    (the mobile ceiling's rollouts, as numpy sums `((target - start) * d).sum(axis=1)`)."""
+    norm = np.hypot(cx, cy)
+    scale = vmax / maximum(norm, 1e-300) if norm > vmax else 1.0
+    tx, ty = clip(sx + cx * scale, 0.0, area), clip(sy + cy * scale, 0.0, area)
+    m = first_cross(sx, sy, tx, ty, segments)
+    if m >= 0:
+        dx, dy = direction(segments[m])
+        along = dot(tx - sx, ty - sy, dx, dy) if fused else (0.0 + (tx - sx) * dx) + (ty - sy) * dy
+        tx, ty = clip(sx + dx * along, 0.0, area), clip(sy + dy * along, 0.0, area)
+        if first_cross(sx, sy, tx, ty, segments) >= 0:
+            tx, ty = sx, sy
+    return tx, ty
+
+
+@njit
+def move_sensors(start, commands, area, vmax, segments, fused):
+    """`World._move_sensors` (`move_sensor` of each row)."""
     out = np.empty_like(start)
     for i in range(start.shape[0]):
-        cx, cy = commands[i, 0], commands[i, 1]
-        norm = np.hypot(cx, cy)
-        scale = vmax / maximum(norm, 1e-300) if norm > vmax else 1.0
-        sx, sy = start[i, 0], start[i, 1]
-        tx, ty = clip(sx + cx * scale, 0.0, area), clip(sy + cy * scale, 0.0, area)
-        m = first_cross(sx, sy, tx, ty, segments)
-        if m >= 0:
-            dx, dy = direction(segments[m])
-            along = dot(tx - sx, ty - sy, dx, dy)
-            tx, ty = clip(sx + dx * along, 0.0, area), clip(sy + dy * along, 0.0, area)
-            if first_cross(sx, sy, tx, ty, segments) >= 0:
-                tx, ty = sx, sy
-        out[i, 0], out[i, 1] = tx, ty
+        out[i, 0], out[i, 1] = move_sensor(start[i, 0], start[i, 1], commands[i, 0], commands[i, 1], area, vmax,
+                                           segments, fused)
     return out
 
 

@@ -53,7 +53,7 @@ import dataclasses
 
 import numpy as np
 
-from . import geometry, metrics
+from . import geometry, geometry_kernels, metrics, mobile_ceiling_kernels
 from .engine import RunResult, warm_up, world_rng
 from .world import World
 
@@ -82,25 +82,13 @@ def settings_for(case):
 
 
 def move_sensors(start, commands, area, vmax, obstacles):
-    """`World._move_sensors` for many rows at once: clamp to the speed, the area, slide along an obstacle or stay."""
-    norm = np.hypot(commands[:, 0], commands[:, 1])
-    scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-300), 1.0)
-    target = np.clip(start + commands * scale[:, None], 0.0, area)
-    if not len(obstacles):
-        return target
-    hits = geometry.segments_cross(start, target, obstacles)
-    rows = np.nonzero(hits.any(axis=1))[0]
-    if not len(rows):
-        return target
-    seg = obstacles[np.argmax(hits[rows], axis=1)]
-    d = seg[:, 2:4] - seg[:, 0:2]
-    d /= np.hypot(d[:, 0], d[:, 1])[:, None]
-    along = ((target[rows] - start[rows]) * d).sum(axis=1)
-    slide = np.clip(start[rows] + d * along[:, None], 0.0, area)
-    stuck = geometry.segments_cross(start[rows], slide, obstacles).any(axis=1)
-    slide[stuck] = start[rows][stuck]
-    target[rows] = slide
-    return target
+    """`World._move_sensors` for many rows at once: clamp to the speed, the area, slide along an obstacle or stay.
+
+    The slide's length is rounded as numpy sums the two products (`geometry_kernels.move_sensor`, `fused` off).
+    """
+    return geometry_kernels.move_sensors(np.ascontiguousarray(start, dtype=float),
+                                         np.ascontiguousarray(commands, dtype=float), float(area), float(vmax),
+                                         geometry.as_segments(obstacles), False)
 
 
 class MobileCeiling:
@@ -313,15 +301,15 @@ class MobileCeiling:
         """`ways` stepped again one step at a time through `move_sensors` from step `start` of each on.
 
         Before its `start` a way is its closed form, which is exact there; the
-        rollout sends the ways that meet an obstacle or outrun the sensor.
+        rollout sends the ways that meet an obstacle or outrun the sensor. Each
+        step heads for `aim` before the way's interception step `tau`, then for
+        its anchor path's next point (the kernel `mobile_ceiling_kernels.step_ways`).
         """
         sc = self.scenario
-        ways = ways.copy()
-        for u in range(int(start.min()), self.settings.horizon):
-            live = np.nonzero(start <= u)[0]
-            x = ways[live, u]
-            goal = np.where((u + 1 < tau[live])[:, None], aim[live], a[live, u + 1])
-            ways[live, u + 1] = move_sensors(x, goal - x, sc.area, sc.sensor_speed, self.obstacles)
+        ways = np.ascontiguousarray(ways, dtype=float).copy()
+        mobile_ceiling_kernels.step_ways(ways, np.ascontiguousarray(a, dtype=float), tau.astype(np.int64),
+                                         np.ascontiguousarray(aim, dtype=float), start.astype(np.int64),
+                                         float(sc.area), float(sc.sensor_speed), self.obstacles)
         return ways
 
     def make_plan(self, world):

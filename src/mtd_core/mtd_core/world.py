@@ -101,7 +101,7 @@ class World:
         if not commands.any():
             return
         self.sensors = geometry_kernels.move_sensors(self.sensors, commands, self.scenario.area,
-                                                     self.scenario.sensor_speed, self.obstacles)
+                                                     self.scenario.sensor_speed, self.obstacles, True)
 
     def _move_targets(self):
         """Straight lines in the known case; a new heading every step in the unknown case.
