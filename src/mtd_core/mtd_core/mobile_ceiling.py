@@ -323,37 +323,36 @@ class MobileCeiling:
         vpos, vweight = self.expected(world)
         points = np.concatenate([pos[self.samples], vpos], axis=1)              # (U, N + V, 2)
         weight = np.concatenate([inside[self.samples].astype(float), vweight], axis=1)
-        s_idx, c_idx = np.nonzero(tried)
-        seen = np.zeros((n_s, n_c, len(self.samples), points.shape[1]), dtype=bool)
-        for i, u in enumerate(self.samples):
-            cols = np.nonzero(weight[i] > 0)[0]
-            if len(cols):
-                seen[s_idx[:, None], c_idx[:, None], i, cols[None]] = geometry.visible(
-                    ways[s_idx, c_idx, u], points[i, cols], self.fov, self.obstacles)
+        # seen[s, c, i, n] = 1: the way of sensor s to candidate c, tried, sees point n of sample i, of weight > 0
+        # (geometry.visible; the kernel `mobile_ceiling_kernels.seen_table`).
+        seen = mobile_ceiling_kernels.seen_table(ways, tried, self.samples, points, weight, self.fov.shape == 'square',
+                                                 self.fov.reach, self.fov.reach ** 2, self.obstacles)
         weight = (weight / np.maximum(weight.sum(axis=1, keepdims=True), 1.0) * self.span[:, None]).ravel()
         choice = assign(seen.reshape(n_s, n_c, -1), weight, s.passes)
         return ways[np.arange(n_s), choice]
 
 
 def assign(seen, weight, passes):
-    """Each sensor's candidate: greedy on the weight covered at least once, then `passes` rounds of re-picking."""
+    """Each sensor's candidate: greedy on the weight covered at least once, then `passes` rounds of re-picking.
+
+    seen (S, C, K) float32: 1 where sensor s's way to candidate c sees point k (of weight[k]), else 0.
+    """
     n_s = seen.shape[0]
-    seen_f = seen.astype(np.float32)
     weight = weight.astype(np.float32)
     count = np.zeros(seen.shape[2], dtype=np.int32)
     choice = np.full(n_s, -1)
     for _ in range(n_s):
         free = np.where(count == 0, weight, 0.0)
-        gain = seen_f @ free                                     # (S, C)
+        gain = seen @ free                                       # (S, C)
         gain[choice >= 0] = -1.0
         s, c = np.unravel_index(int(np.argmax(gain)), gain.shape)
         choice[s] = c
-        count += seen[s, c]
+        count += seen[s, c] != 0
     for _ in range(passes):
         for s in range(n_s):
-            count -= seen[s, choice[s]]
-            choice[s] = int(np.argmax(seen_f[s] @ np.where(count == 0, weight, 0.0)))
-            count += seen[s, choice[s]]
+            count -= seen[s, choice[s]] != 0
+            choice[s] = int(np.argmax(seen[s] @ np.where(count == 0, weight, 0.0)))
+            count += seen[s, choice[s]] != 0
     return choice
 
 

@@ -7,7 +7,9 @@ slide (`fused` off: products added to 0.0 in turn, as numpy's sum over the
 rows of an (N, 2) array does).
 """
 
-from .geometry_kernels import move_sensor
+import numpy as np
+
+from .geometry_kernels import first_cross, move_sensor
 from .jit import njit
 
 
@@ -24,3 +26,29 @@ def step_ways(ways, anchors, tau, aim, start, area, vmax, segments):
             else:
                 gx, gy = anchors[r, u + 1, 0], anchors[r, u + 1, 1]
             ways[r, u + 1, 0], ways[r, u + 1, 1] = move_sensor(x, y, gx - x, gy - y, area, vmax, segments, False)
+
+
+@njit
+def seen_table(ways, tried, samples, points, weight, square, reach, reach2, segments):
+    """(S, C, U, P) float32: 1 where the way of sensor s to candidate c (tried[s, c]) sees point n at sample i
+    (step samples[i] of the way), for the points of weight[i, n] > 0, else 0. Seeing is
+    `geometry_kernels.visible`: inside the FOV (a square of half side `reach`, or a circle of radius**2
+    `reach2`) with no segment in between."""
+    n_s, n_c = tried.shape
+    n_u, n_p = points.shape[0], points.shape[1]
+    seen = np.zeros((n_s, n_c, n_u, n_p), dtype=np.float32)
+    for s in range(n_s):
+        for c in range(n_c):
+            if not tried[s, c]:
+                continue
+            for i in range(n_u):
+                sx, sy = ways[s, c, samples[i], 0], ways[s, c, samples[i], 1]
+                for n in range(n_p):
+                    if not weight[i, n] > 0:
+                        continue
+                    px, py = points[i, n, 0], points[i, n, 1]
+                    dx, dy = abs(px - sx), abs(py - sy)
+                    inside = (dx <= reach and dy <= reach) if square else dx * dx + dy * dy <= reach2
+                    if inside and first_cross(sx, sy, px, py, segments) < 0:
+                        seen[s, c, i, n] = 1.0
+    return seen
