@@ -249,3 +249,38 @@ def test_beats_the_random_baseline_in_the_known_case():
 @given(hnp.arrays(np.float64, st.integers(0, 700), elements=st.floats(-1e6, 1e6, allow_nan=False)))
 def test_pairwise_sum_is_numpys_sum_to_the_bit(values):
     assert P.pairwise_sum(values, 0, len(values)) == values.sum()
+
+
+def _numpy_sight_sums(out, cell_values, win, lat):
+    """Planner.seen_value's line-of-sight sums as numpy code: each (t, node) of win.reach, block times weight, summed."""
+    T, cx, cy = cell_values.shape
+    B, w = lat.block, len(win.gi)
+    padded = np.zeros((T, cx + B, cy + B))
+    padded[:, :cx, :cy] = cell_values
+    for t, h in zip(*np.nonzero(win.reach)):
+        node = win.hidden[h]
+        i, j = win.gi[node // w], win.gj[node % w]
+        x, y = lat.origin_x[i] - win.cells[0], lat.origin_y[j] - win.cells[2]
+        weight = lat.weight_x[i][:, None] * lat.weight_y[j][None, :] * np.where(lat.sight[i, j], 1.0, 0.0)
+        out[t, node] = (padded[t, x:x + B, y:y + B] * weight).ravel().sum()
+    return out
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_seen_value_near_obstacles_equals_the_numpy_sums(seed):
+    """The line-of-sight block sums of the window nodes near obstacles (the kernel sight_sums) are numpy's to the bit."""
+    scenario = load_scenario('obstacles8')
+    agent = REGISTRY['krishna'](0, WorldInfo.from_scenario(scenario), dict(K.Krishna.defaults),
+                                np.random.default_rng(0))
+    planner, lat = agent.planner, agent.planner.lattice
+    rng = np.random.default_rng(seed)
+    tried = 0
+    while tried < 5:
+        win = planner.window(*rng.integers(0, lat.n[0], 2))
+        if not len(win.hidden):
+            continue
+        tried += 1
+        x0, x1, y0, y1 = win.cells
+        values = rng.uniform(0, 1, (agent.horizon, x1 - x0, y1 - y0)) * (rng.uniform(0, 1, (x1 - x0, y1 - y0)) > 0.3)
+        expected = (win.wx @ values @ win.wy.T).reshape(agent.horizon, -1)
+        assert planner.seen_value(win, values).tobytes() == _numpy_sight_sums(expected, values, win, lat).tobytes()

@@ -40,9 +40,6 @@ class Window:
     clear: np.ndarray          # (n,) no occlusion near the node
     hidden: np.ndarray         # (H,) the window nodes that are not clear
     reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
-    reach_t: np.ndarray        # (K,) the steps t and
-    reach_h: np.ndarray        # (K,) hidden nodes h of reach, np.nonzero(reach)
-    reach_node: np.ndarray     # (K,) their window nodes, hidden[reach_h]
     segments: np.ndarray       # (M, 4) the obstacles a line of sight from a window node may meet
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
@@ -112,13 +109,11 @@ class Planner:
         clear = self.clear[rows, cols].ravel()
         hidden = np.nonzero(~clear)[0]
         reach = self.ring[hidden] <= self.steps
-        reach_t, reach_h = np.nonzero(reach)
         xy = self.local_xy + np.array([i0, j0]) * lat.cell
         return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(), xy=xy, xs=xy[::w, 0].copy(),
                       ys=xy[:w, 1].copy(), clear=clear, hidden=hidden,
                       nbr_t=nbr_t, segments=self.segments[near_x & near_y],
-                      reach=reach, reach_t=reach_t, reach_h=reach_h,
-                      reach_node=hidden[reach_h], base=self.base[rows, cols].ravel(),
+                      reach=reach, base=self.base[rows, cols].ravel(),
                       cells=(x0, x1, y0, y1), wx=wx, wy=wy, centre=n // 2, corner=(i0, j0))
 
     def _side(self, i0, axis):
@@ -190,10 +185,10 @@ class Planner:
         """
         T = cell_values.shape[0]
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        if not len(win.reach_t):
+        if not len(win.hidden):
             return out
         lat = self.lattice
-        sight_sums(out, cell_values, win.reach_t, win.reach_node, win.gi, win.gj, win.cells[0], win.cells[2],
+        sight_sums(out, cell_values, win.hidden, win.reach, win.gi, win.gj, win.cells[0], win.cells[2],
                    lat.origin_x, lat.origin_y, lat.weight_x, lat.weight_y, lat.sight)
         return out
 
@@ -378,11 +373,21 @@ def pairwise_sum(a, lo, n):
     halves' sums; that recursion is unrolled here onto a stack of frames
     (numba cannot reload a cached caller of a recursive kernel).
     """
-    frame_lo = np.empty(64, dtype=np.int64)
-    frame_n = np.empty(64, dtype=np.int64)
-    frame_stage = np.zeros(64, dtype=np.int64)
-    frame_left = np.empty(64)
-    frame_lo[0], frame_n[0], top, value = lo, n, 1, 0.0
+    return _pairwise(a, lo, n, pairwise_frames())
+
+
+@njit
+def pairwise_frames():
+    """The stack `_pairwise` works on (64 frames), made once by a caller that sums many runs."""
+    return (np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64),
+            np.empty(64))
+
+
+@njit
+def _pairwise(a, lo, n, frames):
+    """`pairwise_sum` on the stack `frames` (pairwise_frames: each frame's start, length, stage and left sum)."""
+    frame_lo, frame_n, frame_stage, frame_left = frames
+    frame_lo[0], frame_n[0], frame_stage[0], top, value = lo, n, 0, 1, 0.0
     while top:
         f = top - 1
         size = frame_n[f]
@@ -407,21 +412,31 @@ def pairwise_sum(a, lo, n):
 
 
 @njit
-def sight_sums(out, cell_values, reach_t, reach_node, gi, gj, x0, y0, origin_x, origin_y, weight_x, weight_y,
-               sight):
-    """out[t, node] for each (reach_t, reach_node) of a window: its block of cell_values (T, cx, cy, zero past
-    its edge) times what the node covers and sees of it, summed (Planner.seen_value)."""
+def sight_sums(out, cell_values, hidden, reach, gi, gj, x0, y0, origin_x, origin_y, weight_x, weight_y, sight):
+    """out[t, node] for each hidden node of a window and each step t a path can be there (reach (T, H)): the
+    node's block of cell_values (T, cx, cy, zero past its edge) times what the node covers and sees of it,
+    summed (Planner.seen_value). What a node covers and sees (node_weight) is the same at every step, so it
+    is taken once per node."""
     T, cx, cy = cell_values.shape
     B = weight_x.shape[1]
     w = len(gi)
+    weights = np.empty(B * B)
     terms = np.empty(B * B)
-    for e in range(len(reach_t)):
-        t, node = reach_t[e], reach_node[e]
+    frames = pairwise_frames()
+    for h in range(len(hidden)):
+        node = hidden[h]
         i, j = gi[node // w], gj[node % w]
         x_lo, y_lo = origin_x[i] - x0, origin_y[j] - y0
         for a in range(B):
             for b in range(B):
-                x, y = x_lo + a, y_lo + b
-                value = cell_values[t, x, y] if x < cx and y < cy else 0.0
-                terms[a * B + b] = value * node_weight(i, j, a, b, weight_x, weight_y, sight)
-        out[t, node] = pairwise_sum(terms, 0, B * B)
+                weights[a * B + b] = node_weight(i, j, a, b, weight_x, weight_y, sight)
+        for t in range(T):
+            if not reach[t, h]:
+                continue
+            for a in range(B):
+                x = x_lo + a
+                for b in range(B):
+                    y = y_lo + b
+                    value = cell_values[t, x, y] if x < cx and y < cy else 0.0
+                    terms[a * B + b] = value * weights[a * B + b]
+            out[t, node] = _pairwise(terms, 0, B * B, frames)
