@@ -266,7 +266,7 @@ def _numpy_sight_sums(out, cell_values, win, lat):
     return out
 
 
-@pytest.mark.parametrize('seed', range(4))
+@pytest.mark.parametrize('seed', range(6))
 def test_seen_value_near_obstacles_equals_the_numpy_sums(seed):
     """The line-of-sight block sums of the window nodes near obstacles (the kernel sight_sums) are numpy's to the bit."""
     scenario = load_scenario('obstacles8')
@@ -282,5 +282,11 @@ def test_seen_value_near_obstacles_equals_the_numpy_sums(seed):
         tried += 1
         x0, x1, y0, y1 = win.cells
         values = rng.uniform(0, 1, (agent.horizon, x1 - x0, y1 - y0)) * (rng.uniform(0, 1, (x1 - x0, y1 - y0)) > 0.3)
+        if seed % 2:            # as the cells higher-priority sensors see: a patch, zero (and a -0.0) elsewhere
+            a, b = rng.integers(0, x1 - x0), rng.integers(0, y1 - y0)
+            patch = np.zeros_like(values)
+            patch[:, a:a + 4, b:b + 4] = values[:, a:a + 4, b:b + 4]
+            patch[rng.integers(0, agent.horizon), rng.integers(0, x1 - x0), rng.integers(0, y1 - y0)] = -0.0
+            values = patch
         expected = (win.wx @ values @ win.wy.T).reshape(agent.horizon, -1)
         assert planner.seen_value(win, values).tobytes() == _numpy_sight_sums(expected, values, win, lat).tobytes()

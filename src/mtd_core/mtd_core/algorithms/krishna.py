@@ -546,6 +546,7 @@ class Krishna(Algorithm):
         self.penalty = float(p['overlap_penalty'])
         self.plan = None
         self.ahead = np.arange(horizon)          # a plan read at step s has steps s + 1 .. s + T at s - sent + ahead
+        self._rows_held = {}                     # _held's rows by (age, plan length)
         # A peer farther than this (sup norm) cannot see what this sensor may see within T steps.
         self.reach = geometry.as_fov(info.fov).width + 2 * horizon * info.sensor_speed + 2 * float(p['density_cell'])
 
@@ -587,19 +588,26 @@ class Krishna(Algorithm):
                 continue
             if max(abs(msg.position[0] - x), abs(msg.position[1] - y)) > self.reach:
                 continue
-            where = np.asarray(msg.position, dtype=float)
             plan = np.asarray(msg.plan, dtype=float).reshape(-1, 2)
             if len(plan):
-                # plan[k] is for step msg.step + k + 1 (one step stale when read); hold the last.
-                k = np.minimum(np.maximum(obs.step + self.ahead - msg.step, 0), len(plan) - 1)
-                rows.append(plan[k])
+                rows.append(plan[self._held(obs.step - msg.step, len(plan))])
             else:
-                rows.append(np.repeat(where[None], T, axis=0))
+                rows.append(np.repeat(np.asarray(msg.position, dtype=float)[None], T, axis=0))
         if not rows:
             return None
         nodes = np.rint(np.array(rows) / lat.cell).astype(np.intp)
         return (np.minimum(np.maximum(nodes[..., 0], 0), lat.n[0] - 1),
                 np.minimum(np.maximum(nodes[..., 1], 0), lat.n[1] - 1))
+
+    def _held(self, age, length):
+        """(T,) the plan rows for steps step+1 .. step+T of a plan sent `age` steps ago with `length` rows.
+
+        plan[k] is for step sent + k + 1 (read one step stale, it is shifted by one); the last is held.
+        """
+        key = (age, length)
+        if key not in self._rows_held:
+            self._rows_held[key] = np.minimum(np.maximum(age + self.ahead, 0), length - 1)
+        return self._rows_held[key]
 
     # -- values of the window's nodes at steps 1..T ------------------------
 
