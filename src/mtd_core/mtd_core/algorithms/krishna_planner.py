@@ -81,7 +81,6 @@ class Planner:
         # After step t + 1 a path from the window's centre is at most t + 1 moves away (sup norm).
         self.ring = np.maximum(np.abs(a), np.abs(b)).ravel()
         self.ar = np.arange(lat.block)
-        self.steps = np.arange(1, T + 1)[:, None]
         # What a window needs of its rows alone (and of its columns alone) is kept per row (column):
         # the lattice columns, the density cells they cover and their weights (see _side).
         self._rows, self._cols = {}, {}
@@ -102,18 +101,13 @@ class Planner:
     def _window(self, i0, j0):
         lat, w = self.lattice, self.w
         n = w * w
-        rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
-        nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n).astype(np.int32)
+        nbr_t, inside, clear, base, hidden, reach = window_tables(self.moves, self.clear, self.inside, self.base,
+                                                                  self.template, self.ring, i0, j0, w, self.horizon)
         gi, near_x, x0, x1, wx = self._side(i0, 0)
         gj, near_y, y0, y1, wy = self._side(j0, 1)
-        clear = self.clear[rows, cols].ravel()
-        hidden = np.nonzero(~clear)[0]
-        reach = self.ring[hidden] <= self.steps
         xy = self.local_xy + np.array([i0, j0]) * lat.cell
-        return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(), xy=xy, xs=xy[::w, 0].copy(),
-                      ys=xy[:w, 1].copy(), clear=clear, hidden=hidden,
-                      nbr_t=nbr_t, segments=self.segments[near_x & near_y],
-                      reach=reach, base=self.base[rows, cols].ravel(),
+        return Window(gi=gi, gj=gj, inside=inside, xy=xy, xs=xy[::w, 0].copy(), ys=xy[:w, 1].copy(), clear=clear,
+                      hidden=hidden, nbr_t=nbr_t, segments=self.segments[near_x & near_y], reach=reach, base=base,
                       cells=(x0, x1, y0, y1), wx=wx, wy=wy, centre=n // 2, corner=(i0, j0))
 
     def _side(self, i0, axis):
@@ -195,6 +189,41 @@ class Planner:
 # --------------------------------------------------------------------------
 # Compiled kernels (mtd_core.jit): the loops of a decide() over a window's nodes
 # --------------------------------------------------------------------------
+
+@njit
+def window_tables(moves, clear, inside, base, template, ring, i0, j0, w, horizon):
+    """The per-node tables of the window with padded corner (i0, j0) (Planner._window): nbr_t (9, n), the
+    template's move where MOVES[m] is legal and n where not; inside, clear and base, the padded arrays' w x w
+    block in window order; hidden, the window nodes that are not clear; reach (T, H), ring[hidden[h]] <= t + 1."""
+    n = w * w
+    n_moves = moves.shape[0]
+    nbr_t = np.empty((n_moves, n), dtype=np.int32)
+    inside_w = np.empty(n, dtype=np.bool_)
+    clear_w = np.empty(n, dtype=np.bool_)
+    base_w = np.empty(n)
+    hidden_count = 0
+    for a in range(w):
+        for b in range(w):
+            k = a * w + b
+            for m in range(n_moves):
+                nbr_t[m, k] = template[m, k] if moves[m, i0 + a, j0 + b] else n
+            inside_w[k] = inside[i0 + a, j0 + b]
+            clear_w[k] = clear[i0 + a, j0 + b]
+            base_w[k] = base[i0 + a, j0 + b]
+            if not clear_w[k]:
+                hidden_count += 1
+    hidden = np.empty(hidden_count, dtype=np.intp)
+    h = 0
+    for k in range(n):
+        if not clear_w[k]:
+            hidden[h] = k
+            h += 1
+    reach = np.empty((horizon, hidden_count), dtype=np.bool_)
+    for t in range(horizon):
+        for h in range(hidden_count):
+            reach[t, h] = ring[hidden[h]] <= t + 1
+    return nbr_t, inside_w, clear_w, base_w, hidden, reach
+
 
 @njit
 def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, inside):
