@@ -3,7 +3,8 @@
 `make setup` runs it once the sources are in place, so that no process of a
 run (a grid worker, a sensor agent) compiles at its first step: a short run
 of each bundled algorithm with kernels of its own or the world's, in both
-cases, on a scenario with obstacles, calls each kernel with the argument
+cases, on a scenario with obstacles, after the scenario's whole warm-up (so
+that targets are in view and peers near), calls each kernel with the argument
 types real runs give it (the policy algorithm runs the world's kernels only,
 and needs a weights file); and a short run of the mobile ceiling (`mtd
 experiments --ceiling`) in both cases.
@@ -22,9 +23,9 @@ def main():
     scenario = load_scenario('obstacles8')
     for algorithm in ALGORITHMS:
         for case in CASES:
-            engine.run_once(scenario, case, algorithm, seed=1, run=0, steps=40, warmup=40)
+            engine.run_once(scenario, case, algorithm, seed=1, run=0, steps=40)
     for case in CASES:
-        mobile_ceiling.run_once(scenario, case, seed=1, run=0, steps=40, warmup=40)
+        mobile_ceiling.run_once(scenario, case, seed=1, run=0, steps=40)
     print(f'mtd_core kernels compiled and cached in {time.perf_counter() - start:.1f} s')
 
 
