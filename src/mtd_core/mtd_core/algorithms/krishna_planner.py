@@ -40,9 +40,6 @@ class Window:
     clear: np.ndarray          # (n,) no occlusion near the node
     hidden: np.ndarray         # (H,) the window nodes that are not clear
     reach: np.ndarray          # (T, H) a path can be at hidden node h after step t + 1
-    reach_t: np.ndarray        # (K,) the steps t and
-    reach_h: np.ndarray        # (K,) hidden nodes h of reach, np.nonzero(reach)
-    reach_node: np.ndarray     # (K,) their window nodes, hidden[reach_h]
     segments: np.ndarray       # (M, 4) the obstacles a line of sight from a window node may meet
     nbr_t: np.ndarray          # (9, n) legal moves as window nodes, n = illegal
     base: np.ndarray           # (n,) the nodes' static values
@@ -84,7 +81,6 @@ class Planner:
         # After step t + 1 a path from the window's centre is at most t + 1 moves away (sup norm).
         self.ring = np.maximum(np.abs(a), np.abs(b)).ravel()
         self.ar = np.arange(lat.block)
-        self.steps = np.arange(1, T + 1)[:, None]
         # What a window needs of its rows alone (and of its columns alone) is kept per row (column):
         # the lattice columns, the density cells they cover and their weights (see _side).
         self._rows, self._cols = {}, {}
@@ -105,20 +101,13 @@ class Planner:
     def _window(self, i0, j0):
         lat, w = self.lattice, self.w
         n = w * w
-        rows, cols = slice(i0, i0 + w), slice(j0, j0 + w)          # padded indices
-        nbr_t = np.where(self.moves[:, rows, cols].reshape(len(self.moves), n), self.template, n).astype(np.int32)
+        nbr_t, inside, clear, base, hidden, reach = window_tables(self.moves, self.clear, self.inside, self.base,
+                                                                  self.template, self.ring, i0, j0, w, self.horizon)
         gi, near_x, x0, x1, wx = self._side(i0, 0)
         gj, near_y, y0, y1, wy = self._side(j0, 1)
-        clear = self.clear[rows, cols].ravel()
-        hidden = np.nonzero(~clear)[0]
-        reach = self.ring[hidden] <= self.steps
-        reach_t, reach_h = np.nonzero(reach)
         xy = self.local_xy + np.array([i0, j0]) * lat.cell
-        return Window(gi=gi, gj=gj, inside=self.inside[rows, cols].ravel(), xy=xy, xs=xy[::w, 0].copy(),
-                      ys=xy[:w, 1].copy(), clear=clear, hidden=hidden,
-                      nbr_t=nbr_t, segments=self.segments[near_x & near_y],
-                      reach=reach, reach_t=reach_t, reach_h=reach_h,
-                      reach_node=hidden[reach_h], base=self.base[rows, cols].ravel(),
+        return Window(gi=gi, gj=gj, inside=inside, xy=xy, xs=xy[::w, 0].copy(), ys=xy[:w, 1].copy(), clear=clear,
+                      hidden=hidden, nbr_t=nbr_t, segments=self.segments[near_x & near_y], reach=reach, base=base,
                       cells=(x0, x1, y0, y1), wx=wx, wy=wy, centre=n // 2, corner=(i0, j0))
 
     def _side(self, i0, axis):
@@ -190,16 +179,51 @@ class Planner:
         """
         T = cell_values.shape[0]
         out = (win.wx @ cell_values @ win.wy.T).reshape(T, -1)
-        if not len(win.reach_t):
+        if not len(win.hidden):
             return out
         lat = self.lattice
-        sight_sums(out, cell_values, win.reach_t, win.reach_node, win.gi, win.gj, win.cells[0], win.cells[2],
+        sight_sums(out, cell_values, win.hidden, win.reach, win.gi, win.gj, win.cells[0], win.cells[2],
                    lat.origin_x, lat.origin_y, lat.weight_x, lat.weight_y, lat.sight)
         return out
 
 # --------------------------------------------------------------------------
 # Compiled kernels (mtd_core.jit): the loops of a decide() over a window's nodes
 # --------------------------------------------------------------------------
+
+@njit
+def window_tables(moves, clear, inside, base, template, ring, i0, j0, w, horizon):
+    """The per-node tables of the window with padded corner (i0, j0) (Planner._window): nbr_t (9, n), the
+    template's move where MOVES[m] is legal and n where not; inside, clear and base, the padded arrays' w x w
+    block in window order; hidden, the window nodes that are not clear; reach (T, H), ring[hidden[h]] <= t + 1."""
+    n = w * w
+    n_moves = moves.shape[0]
+    nbr_t = np.empty((n_moves, n), dtype=np.int32)
+    inside_w = np.empty(n, dtype=np.bool_)
+    clear_w = np.empty(n, dtype=np.bool_)
+    base_w = np.empty(n)
+    hidden_count = 0
+    for a in range(w):
+        for b in range(w):
+            k = a * w + b
+            for m in range(n_moves):
+                nbr_t[m, k] = template[m, k] if moves[m, i0 + a, j0 + b] else n
+            inside_w[k] = inside[i0 + a, j0 + b]
+            clear_w[k] = clear[i0 + a, j0 + b]
+            base_w[k] = base[i0 + a, j0 + b]
+            if not clear_w[k]:
+                hidden_count += 1
+    hidden = np.empty(hidden_count, dtype=np.intp)
+    h = 0
+    for k in range(n):
+        if not clear_w[k]:
+            hidden[h] = k
+            h += 1
+    reach = np.empty((horizon, hidden_count), dtype=np.bool_)
+    for t in range(horizon):
+        for h in range(hidden_count):
+            reach[t, h] = ring[hidden[h]] <= t + 1
+    return nbr_t, inside_w, clear_w, base_w, hidden, reach
+
 
 @njit
 def target_counts(path, weight, xs, ys, half, hidden, reach, node_xy, segments, inside):
@@ -378,11 +402,21 @@ def pairwise_sum(a, lo, n):
     halves' sums; that recursion is unrolled here onto a stack of frames
     (numba cannot reload a cached caller of a recursive kernel).
     """
-    frame_lo = np.empty(64, dtype=np.int64)
-    frame_n = np.empty(64, dtype=np.int64)
-    frame_stage = np.zeros(64, dtype=np.int64)
-    frame_left = np.empty(64)
-    frame_lo[0], frame_n[0], top, value = lo, n, 1, 0.0
+    return _pairwise(a, lo, n, pairwise_frames())
+
+
+@njit
+def pairwise_frames():
+    """The stack `_pairwise` works on (64 frames), made once by a caller that sums many runs."""
+    return (np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64),
+            np.empty(64))
+
+
+@njit
+def _pairwise(a, lo, n, frames):
+    """`pairwise_sum` on the stack `frames` (pairwise_frames: each frame's start, length, stage and left sum)."""
+    frame_lo, frame_n, frame_stage, frame_left = frames
+    frame_lo[0], frame_n[0], frame_stage[0], top, value = lo, n, 0, 1, 0.0
     while top:
         f = top - 1
         size = frame_n[f]
@@ -407,21 +441,31 @@ def pairwise_sum(a, lo, n):
 
 
 @njit
-def sight_sums(out, cell_values, reach_t, reach_node, gi, gj, x0, y0, origin_x, origin_y, weight_x, weight_y,
-               sight):
-    """out[t, node] for each (reach_t, reach_node) of a window: its block of cell_values (T, cx, cy, zero past
-    its edge) times what the node covers and sees of it, summed (Planner.seen_value)."""
+def sight_sums(out, cell_values, hidden, reach, gi, gj, x0, y0, origin_x, origin_y, weight_x, weight_y, sight):
+    """out[t, node] for each hidden node of a window and each step t a path can be there (reach (T, H)): the
+    node's block of cell_values (T, cx, cy, zero past its edge) times what the node covers and sees of it,
+    summed (Planner.seen_value). What a node covers and sees (node_weight) is the same at every step, so it
+    is taken once per node."""
     T, cx, cy = cell_values.shape
     B = weight_x.shape[1]
     w = len(gi)
+    weights = np.empty(B * B)
     terms = np.empty(B * B)
-    for e in range(len(reach_t)):
-        t, node = reach_t[e], reach_node[e]
+    frames = pairwise_frames()
+    for h in range(len(hidden)):
+        node = hidden[h]
         i, j = gi[node // w], gj[node % w]
         x_lo, y_lo = origin_x[i] - x0, origin_y[j] - y0
         for a in range(B):
             for b in range(B):
-                x, y = x_lo + a, y_lo + b
-                value = cell_values[t, x, y] if x < cx and y < cy else 0.0
-                terms[a * B + b] = value * node_weight(i, j, a, b, weight_x, weight_y, sight)
-        out[t, node] = pairwise_sum(terms, 0, B * B)
+                weights[a * B + b] = node_weight(i, j, a, b, weight_x, weight_y, sight)
+        for t in range(T):
+            if not reach[t, h]:
+                continue
+            for a in range(B):
+                x = x_lo + a
+                for b in range(B):
+                    y = y_lo + b
+                    value = cell_values[t, x, y] if x < cx and y < cy else 0.0
+                    terms[a * B + b] = value * weights[a * B + b]
+            out[t, node] = _pairwise(terms, 0, B * B, frames)
