@@ -68,9 +68,13 @@ $(STAMPS)/chromium: | $(BIN)/python
 run: setup
 	$(BIN)/mtd launch --scenario standard --case unknown --algorithm sj --steps 1000 --seed 1
 
+# The suite runs in TEST_WORKERS worker processes side by side (pytest-xdist): most of its time is DDS runs and
+# processes that wait (timeouts, starts, lockstep), so more workers than cores. --dist loadgroup keeps the modules
+# of tests/conftest.py's ONE_WORKER on one worker each.
+TEST_WORKERS ?= 4
 test: setup
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q --durations=25 -m 'not soak' tests
+	$(BIN)/python -m pytest -q --durations=25 -m 'not soak' -n $(TEST_WORKERS) --dist loadgroup tests
 
 # The soak's quick mode and the faults under load (tests/test_soak.py), apart from `make test` while they fail.
 soak-test: setup

@@ -21,6 +21,23 @@ settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'bounded'))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
+# `make test` runs the tests side by side in worker processes (pytest-xdist, `--dist loadgroup`): a module-scoped
+# fixture is made once in every worker that runs one of its module's tests. These modules' fixtures are dear, or
+# change what a test elsewhere would see, so each of these modules runs whole on one worker.
+ONE_WORKER = {
+    'test_plugins': 'installs examples/mtd-greedy into the venv for its tests and uninstalls it after them',
+    'test_dask': 'the reference sweep every cluster run is compared with',
+    'test_replay_report': 'a recorded distributed run and sims that most of its tests read',
+    'test_report_html': 'a 1000-step bag, its page and a headless Chromium',
+    'test_reproducible': 'three sim bags compared byte for byte',
+}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.path.stem in ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+
 
 @pytest.fixture(scope='session', autouse=True)
 def _own_domain():
