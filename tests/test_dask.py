@@ -16,6 +16,7 @@ import psutil
 import pytest
 
 from mtd_bringup import experiments
+from mtd_bringup.errors import UsageError
 
 DASK = str(Path(sys.executable).with_name('dask'))
 GRID = ['--configs', 'standard', '--cases', 'known', '--algorithms', 'parker', 'krishna', '--runs', '2',
@@ -225,15 +226,26 @@ def test_a_bad_scheduler_address_is_one_line_and_exit_2(args, words, tmp_path):
 
 
 def test_a_scheduler_nobody_runs_is_one_line_within_the_timeout(tmp_path):
+    import importlib
     import socket
+    importlib.import_module('distributed')      # imported before the clock starts, as it is in mtd by then
     with socket.socket() as s:                     # a port that was free a moment ago: nothing listens there
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
+    address = f'tcp://127.0.0.1:{port}'
+    proc = subprocess.Popen(mtd_command(tmp_path / 'out', '--scheduler', address), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    # The connect timed in this process, while mtd tries the same: a new process's start-up and imports are no
+    # part of the timeout, and on shared cores they alone took 24 s (load average 38).
     start = time.monotonic()
-    proc = mtd(tmp_path / 'out', '--scheduler', f'tcp://127.0.0.1:{port}')
-    assert time.monotonic() - start < experiments.CONNECT_TIMEOUT + 15
-    assert proc.returncode == 2 and 'cannot connect' in proc.stderr, proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / 'out').exists()
+    with pytest.raises(UsageError, match='cannot connect'):
+        with experiments.dask_client(address):
+            pass
+    assert time.monotonic() - start < experiments.CONNECT_TIMEOUT + 5
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 2 and 'cannot connect' in stderr, stderr
+    assert f'after {experiments.CONNECT_TIMEOUT} s' in stderr, stderr         # what distributed says it waited
+    assert len(stderr.strip().splitlines()) == 1 and not (tmp_path / 'out').exists()
 
 
 BANDWIDTH = ['bandwidth', '--algorithms', 'parker', 'sj', '--rates', '0.025', '0.05', '--sensors', '3', '--runs', '2',
