@@ -22,21 +22,22 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
 # `make test` runs the tests side by side in worker processes (pytest-xdist, `--dist loadgroup`): a module-scoped
-# fixture is made once in every worker that runs one of its module's tests. These modules' fixtures are dear, or
-# change what a test elsewhere would see, so each of these modules runs whole on one worker.
+# fixture is made once in every worker that runs a test using it. The tests that use these fixtures, dear ones or
+# ones that change what a test elsewhere would see, run on one worker: their module's group.
 ONE_WORKER = {
-    'test_plugins': 'installs examples/mtd-greedy into the venv for its tests and uninstalls it after them',
-    'test_dask': 'the reference sweep every cluster run is compared with',
-    'test_replay_report': 'a recorded distributed run and sims that most of its tests read',
-    'test_report_html': 'a 1000-step bag, its page and a headless Chromium',
-    'test_reproducible': 'three sim bags compared byte for byte',
+    'test_plugins': ('greedy',),            # installs examples/mtd-greedy into the venv, uninstalls it after
+    'test_dask': ('reference',),            # the sweep every other way of running it must reproduce
+    'test_replay_report': ('launch_bag', 'sim_bag', 'any_bag'),    # a recorded distributed run and a sim's bag
+    'test_report_html': ('run_bag', 'page', 'browser'),             # a 1000-step bag, its page, headless Chromium
+    'test_reproducible': ('sim_bags',),     # three sim bags compared byte for byte
 }
 
 
 def pytest_collection_modifyitems(items):
     for item in items:
-        if item.path.stem in ONE_WORKER:
-            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+        module = item.path.stem
+        if set(ONE_WORKER.get(module, ())) & set(item.fixturenames):
+            item.add_marker(pytest.mark.xdist_group(module))
 
 
 @pytest.fixture(scope='session', autouse=True)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mtd_bringup.launch import parse_nodes
-from mtd_bringup.processes import Discovery
+from mtd_bringup.processes import Discovery, DomainLease
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario
 from mtd_interfaces import auth
@@ -80,11 +80,12 @@ def test_a_run_split_in_two_parts_equals_the_in_process_run(tmp_path, domain):
 
 def test_a_run_missing_an_agent_is_degraded_exits_3_and_accept_degraded_exits_0(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
-    for accept, code in ((False, 3), (True, 0)):
-        extra = ['--accept-degraded'] if accept else []
-        proc = _launch('--nodes', 'world,evaluator,agent:0-3', '--startup-timeout', '20', '--json', *extra,
-                       key=key, domain=domain)
-        out, err = proc.communicate(timeout=300)
+    with DomainLease() as other:        # both runs side by side, each in its domain: the startup timeout waited once
+        runs = [(accept, code, _launch('--nodes', 'world,evaluator,agent:0-3', '--startup-timeout', '30', '--json',
+                                       *(['--accept-degraded'] if accept else []), key=key, domain=run_domain))
+                for accept, code, run_domain in ((False, 3, domain), (True, 0, other.domain_id))]
+        finished = [(accept, code, proc, *proc.communicate(timeout=300)) for accept, code, proc in runs]
+    for accept, code, proc, out, err in finished:
         assert proc.returncode == code, err
         result = json.loads(out)
         assert result['degraded'] == [[{'sensor': 4, 'step': WARMUP, 'reason': 'never joined'}]]
