@@ -362,14 +362,21 @@ def replaying(path, domain, node, *args):
     that its node has discovered the replay's publishers within that time,
     so a slow discovery fails clearly instead of looking like lost messages.
     """
-    started = time.monotonic()
+    launched = time.monotonic()
     proc = subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'replay', str(path), *args,
                              '--delay', str(MATCH_DELAY)], env=isolated_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         subscribed = {sub.topic_name for sub in node.subscriptions}
+        started = None
         while any(node.count_publishers(t) < 1 for t in subscribed):
-            assert time.monotonic() - started < MATCH_DELAY, 'the replay was not discovered before it started'
+            # Its MATCH_DELAY s run from its node's start, not from the process's, whose start-up (imports, the
+            # bag) took more than 4 s on shared cores.
+            if started is None and 'mtd_replay' in node.get_node_names():
+                started = time.monotonic()
+            assert started is not None or time.monotonic() - launched < 120, 'the replay node never came up'
+            assert started is None or time.monotonic() - started < MATCH_DELAY, \
+                'the replay was not discovered before it started'
             time.sleep(0.05)
         yield proc
     finally:
