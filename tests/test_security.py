@@ -172,28 +172,28 @@ def test_a_stranger_in_the_domain_changes_nothing_and_what_it_sent_is_counted(tm
     assert all(b'#' not in m.msg[12:60] for m in messages if m.topic in (topics.TARGETS, topics.command_topic(0)))
 
 
-def test_a_replay_into_a_live_run_leaves_its_result_unchanged(tmp_path):
-    # Long enough that the replay (its start-up, then its 1 s discovery delay) is under way while the run
-    # goes on: at 150 steps the run was sometimes over first, and the test saw nothing dropped.
+def test_a_replay_into_a_live_run_leaves_its_result_unchanged(tmp_path, domain):
     steps = 600
     scenario = load_scenario('standard')
     recorded = tmp_path / 'recorded.mcap'
     subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', 'sim', '--algorithm', 'sj', '--case', 'unknown',
                     '--steps', str(steps), '--warmup', str(WARMUP), '--seed', '9', '--bag', str(recorded)],
                    check=True, capture_output=True, timeout=120)
-    replays = []
-
-    def replay_into(domain_id, procs):
-        env = dict(isolated_env(domain_id), PYTHONPATH=os.pathsep.join(sys.path))
-        replays.append(subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'replay', str(recorded), '--rate', '4'],
-                                        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    env = dict(isolated_env(domain), PYTHONPATH=os.pathsep.join(sys.path))
+    # The replay plays before the run starts (it says so once it does) and, at sim-time speed, for 63 s: the whole
+    # run, its start-up on shared cores included, goes on inside it. Started with the run, the replay's own
+    # start-up raced the run, which was sometimes over first (nothing dropped).
+    replay = subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'replay', str(recorded), '--rate', '1'],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        playing = replay.stdout.readline()
+        assert 'messages on' in playing, (playing, replay.poll())
         summary = launch_run(scenario, str(resolve_path('standard').resolve()), 'unknown', 'sj', 4, 0, steps, WARMUP,
-                             None, on_start=replay_into)
+                             None, domain_id=domain)
+        assert replay.poll() is None, 'the replay was over before the run'
     finally:
-        for p in replays:
-            p.kill()
-            p.communicate()
+        replay.kill()
+        replay.communicate()
     assert summary['complete'] and summary['dead'] == []
     sim = run_once(scenario, 'unknown', 'sj', 4, 0, steps, WARMUP).counts
     np.testing.assert_array_equal(np.array(summary['counts']), sim)
