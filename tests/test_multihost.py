@@ -4,18 +4,15 @@ The hosts reach each other only over their veths; the tests need root (skipped o
 every namespace and process however they end (tests/netns.py).
 """
 
-import contextlib
 import json
-import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import netns
 import numpy as np
-import psutil
 import pytest
+from node_logs import wait_for_the_evaluator_to_join
 
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario
@@ -87,29 +84,13 @@ def test_two_subnets_through_a_router_with_the_discovery_server_equal_the_in_pro
     _assert_whole_and_equal_to_sim(head, agents)
 
 
-def _wait_for_the_evaluator_to_join(head, within=120.0):
-    """Until the head's evaluator logs that it joined: the world and every agent are matched, the world starts.
-
-    A fixed 15 s was not enough at load average 35: the cut came before the first step.
-    """
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        for child in psutil.Process(head.pid).children(recursive=True):
-            with contextlib.suppress(psutil.Error, OSError):
-                if any(part.endswith('mtd_evaluator/evaluator') for part in child.cmdline()):
-                    if 'joined after' in Path(os.readlink(f'/proc/{child.pid}/fd/1')).read_text(errors='replace'):
-                        return
-        time.sleep(0.1)
-    raise AssertionError(f'the evaluator did not join within {within:g} s')
-
-
 def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every_process_exits(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
     with netns.Network(3) as net:
         # Long enough to be under way at the cut on a fast host: at 2000 steps the compiled kernels' lockstep
         # had finished the run before it (exit 0, no cut at all).
         procs = _three_hosts(net, key, domain, 'subnet', '--agent-timeout', '2.0', steps=CUT_STEPS)
-        _wait_for_the_evaluator_to_join(procs[0])
+        wait_for_the_evaluator_to_join(procs[0])       # a fixed 15 s came before the first step at load average 35
         time.sleep(5)                   # the world sees it, and its first steps are out: the run is under way
         net.hosts[2].link(False)
         time.sleep(10)                  # > agent_timeout (2 s) and > the agents' silent-world limit (6 s)

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from node_logs import wait_for_the_evaluator_to_join
 
 from mtd_bringup.launch import parse_nodes
 from mtd_bringup.processes import Discovery, DomainLease
@@ -120,7 +121,8 @@ def test_agents_stop_on_their_own_when_their_world_goes_silent(tmp_path, domain)
     long_run = ['--steps', '5000', '--agent-timeout', '2.0']        # the last --steps wins
     head = _launch('--nodes', 'world,evaluator', *long_run, key=key, domain=domain)
     agents = _launch('--nodes', 'agent:0-4', *long_run, key=key, domain=domain)
-    time.sleep(12)      # the run is under way; its world and evaluator die with their launcher
+    wait_for_the_evaluator_to_join(head)    # a fixed 12 s came before the first step at load average 35
+    time.sleep(5)       # the run is under way; its world and evaluator die with their launcher
     os.killpg(head.pid, signal.SIGKILL)
     head.communicate()
     started = time.monotonic()
