@@ -21,6 +21,25 @@ settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'bounded'))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
+# `make test` runs the tests side by side in worker processes (pytest-xdist, `--dist loadgroup`): a module-scoped
+# fixture is made once in every worker that runs a test using it. The tests that use these fixtures, dear ones or
+# ones that change what a test elsewhere would see, run on one worker: their module's group.
+ONE_WORKER = {
+    'test_plugins': ('greedy',),            # installs examples/mtd-greedy into the venv, uninstalls it after
+    'test_dask': ('reference',),            # the sweep every other way of running it must reproduce
+    'test_replay_report': ('launch_bag', 'sim_bag', 'any_bag'),    # a recorded distributed run and a sim's bag
+    'test_report_html': ('run_bag', 'page', 'browser'),             # a 1000-step bag, its page, headless Chromium
+    'test_reproducible': ('sim_bags',),     # three sim bags compared byte for byte
+    'test_benchmarks': ('quick_runs',),     # every benchmark's quick run, two lanes of its own
+}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        module = item.path.stem
+        if set(ONE_WORKER.get(module, ())) & set(item.fixturenames):
+            item.add_marker(pytest.mark.xdist_group(module))
+
 
 @pytest.fixture(scope='session', autouse=True)
 def _own_domain():

@@ -23,7 +23,7 @@ from benchmarks.__main__ import BENCHMARKS  # noqa: E402
 
 NEEDS_ROOT = {'multihost'}
 #: The quick runs that start DDS processes (launches, ping-pongs, replays): one at a time.
-LAUNCHING = {'distributed', 'cost', 'bag', 'foxglove', 'attack', 'multihost', 'soak'}
+LAUNCHING = {'distributed', 'memory', 'cost', 'bag', 'foxglove', 'attack', 'multihost', 'soak'}
 
 
 def bench(*args, timeout=600):

@@ -12,6 +12,7 @@ import time
 import netns
 import numpy as np
 import pytest
+from node_logs import wait_for_the_evaluator_to_join
 
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario
@@ -89,7 +90,8 @@ def test_a_host_cut_off_longer_than_the_agent_timeout_degrades_the_run_and_every
         # Long enough to be under way at the cut on a fast host: at 2000 steps the compiled kernels' lockstep
         # had finished the run before it (exit 0, no cut at all).
         procs = _three_hosts(net, key, domain, 'subnet', '--agent-timeout', '2.0', steps=CUT_STEPS)
-        time.sleep(15)                  # the nodes have started (a few seconds) and the run is under way
+        wait_for_the_evaluator_to_join(procs[0])       # a fixed 15 s came before the first step at load average 35
+        time.sleep(5)                   # the world sees it, and its first steps are out: the run is under way
         net.hosts[2].link(False)
         time.sleep(10)                  # > agent_timeout (2 s) and > the agents' silent-world limit (6 s)
         net.hosts[2].link(True)
