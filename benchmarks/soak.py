@@ -11,13 +11,16 @@ A whole run must give `mtd sim`'s numbers (computed here, once per seed,
 case and algorithm): a normal exit with other numbers is WRONG, the worst
 outcome. After each run: the processes still alive that carry its token in
 their environment, the UDP and TCP ports of its domain still bound, and the
-/dev/shm files it made that no live process holds.
+Fast DDS files in /dev/shm that no live process holds of the ports and
+segments its processes owned (polled while it ran) or in its domain's port
+range; those the soak's own /mtd/histogram reader (a fault run's, the long
+run's) still mapped when the run ended are counted apart (reader_shm).
 
 The long launch runs beside the short ones (started first, in a domain of
-its own); every 5 s each of its nodes' RSS is sampled (psutil), and its step
-from a best-effort reader of /mtd/histogram (the step the evaluator just
-counted), which gives steps/s over time. Its bag is read back with
-`mtd report` at the end.
+its own); every 5 s and every 1 % of its steps each of its nodes' RSS is
+sampled (psutil), and its step from a best-effort reader of /mtd/histogram
+(the step the evaluator just counted), which gives steps/s over time. Its
+bag is read back with `mtd report` at the end.
 
 --hogs N starts N busy-loop processes at normal priority for the whole soak.
 --faults adds four launches during it: kill -9 of agent 2, of the world and of
@@ -50,7 +53,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from mtd_bringup.processes import PORT_BASE, PORT_DOMAIN_GAIN, DomainLease, mapped_shm, remove_port_files
+from mtd_bringup.processes import PORT_BASE, PORT_DOMAIN_GAIN, DomainLease, mapped_shm, remove_dead_shm
 from mtd_core import metrics
 from mtd_core.algorithms import REGISTRY
 from mtd_core.engine import run_once
@@ -66,7 +69,7 @@ FAULT_AFTER = 60          # measured steps before a fault
 SAMPLE_S = 5.0
 RUN_FIELDS = ['run', 'kind', 'algorithm', 'case', 'seed', 'steps', 'exit', 'outcome', 'equals_sim', 'wall_s',
               'lockstep_steps_s', 'fault_step', 'bag_report', 'leftover_procs', 'leftover_ports', 'leftover_shm',
-              'shm_files', 'shm_left', 'held', 'why']
+              'reader_shm', 'shm_files', 'shm_left', 'held', 'why']
 
 
 def mtd_command():
@@ -93,28 +96,54 @@ def shm_files():
         return set()
 
 
-def fastdds_left(before, since, domain_id):
-    """Fast DDS's /dev/shm files a run made (not in `before`, changed since `since`) that no live process holds.
+def shm_group(name):
+    """The Fast DDS object a /dev/shm file belongs to ('port7411' for a port's ring buffer, lock and mutex, the
+    16 hex digits for a segment and its lock), or None for a file that is not Fast DDS's."""
+    port = re.fullmatch(r'(?:sem\.)?fastrtps_port(\d+)(?:_el|_sl|_mutex)?', name)
+    if port:
+        return f'port{port.group(1)}'
+    segment = re.fullmatch(r'fastrtps_([0-9a-f]{16})(?:_el|_sl)?', name)
+    return segment.group(1) if segment else None
 
-    A port file (fastrtps_port<P>, its _el and sem. mutex) is the run's when
-    P is one of its domain's ports; a segment (fastrtps_<16 hex>) names no
-    domain, and /dev/shm is the machine's, so for segments this is an upper
-    bound: another user's run killed at the same time would be counted too.
-    """
+
+def locks_held(pids):
+    """The Fast DDS objects whose lock file one of `pids` holds: the ports and segments those processes own."""
+    return {shm_group(name) for name in mapped_shm(pids) if name.endswith(('_el', '_sl'))} - {None}
+
+
+def fastdds_left(owned, domain_id):
+    """Fast DDS's /dev/shm files of a run that no live process holds: those of the ports and segments its
+    processes owned (held the lock file of while they ran), and every port in its domain's range."""
     low = PORT_BASE + PORT_DOMAIN_GAIN * domain_id
     mine = {}
-    for name in shm_files() - before:
-        port = re.search(r'fastrtps_port(\d+)', name)
-        if port and not low <= int(port.group(1)) < low + PORT_DOMAIN_GAIN:
-            continue
-        if not port and not re.fullmatch(r'fastrtps_[0-9a-f]{16}(_el)?', name):
-            continue
-        with contextlib.suppress(OSError):
-            if os.stat(f'/dev/shm/{name}').st_mtime >= since:
-                mine[name] = port.group(1) if port else name
-    mapped = mapped_shm()
-    held = {mine.get(name, name) for name in mapped}     # a port is held when any of its files is
+    for name in shm_files():
+        group = shm_group(name)
+        in_range = group and group.startswith('port') and low <= int(group[4:]) < low + PORT_DOMAIN_GAIN
+        if group in owned or in_range:
+            mine[name] = group
+    held = {shm_group(name) for name in mapped_shm()}     # an object is held when any of its files is
     return sorted(name for name, group in mine.items() if group not in held)
+
+
+class OwnedWatcher:
+    """Polls which Fast DDS ports and segments the processes under a launcher own, while it runs."""
+
+    def __init__(self, proc):
+        self.owned = set()
+        self._proc = proc
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._thread.start()
+
+    def _watch(self):
+        while True:
+            self.owned |= locks_held([p.pid for p in descendants(self._proc.pid)])
+            if self._proc.poll() is not None:
+                return
+            time.sleep(1.0)
+
+    def join(self):
+        self._thread.join(10)
+        return self.owned
 
 
 def domain_ports(domain_id):
@@ -237,7 +266,6 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
     bag = Path(work) / f'run{spec["run"]}.mcap'
     row = {k: spec[k] for k in ('run', 'kind', 'algorithm', 'case', 'seed', 'steps')}
     row.update(fault_step='', bag_report='', why='')
-    shm_before, shm_since = shm_files(), time.time()
     with DomainLease() as lease:
         reader = StepReader(lease.domain_id) if fault or sampler else None
         command = [*mtd_command(), 'launch', '--scenario', SCENARIO, '--case', spec['case'], '--algorithm',
@@ -255,6 +283,7 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
                     log['fault_step'] = 'injecting'
                     inject(fault, proc.pid, step, log)
             reader.on_step.append(maybe_inject)
+        owned = OwnedWatcher(proc)
         watcher = None
         if sampler is not None:
             watcher = threading.Thread(target=sampler, args=(proc, reader), daemon=True)
@@ -283,15 +312,18 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
             with contextlib.suppress(psutil.Error):
                 p.kill()
         row['leftover_ports'] = len(domain_ports(lease.domain_id))      # this process's reader's own not counted
+        reader_maps = set()
         if reader is not None:
-            # A participant that talked to the killed nodes may map their port files past the launcher's clean-up:
-            # the files are counted once the reader (a viewer, for a user) is gone, then removed for the next run.
+            # A participant that talked to the nodes (a viewer, for a user) maps their ports past the launcher's
+            # clean-up, and its own port outlives it when a killed node had it open: counted apart, then removed.
+            reader_maps = {shm_group(name) for name in mapped_shm([os.getpid()])}
             reader.close()
             time.sleep(0.5)
-        left = fastdds_left(shm_before, shm_since, lease.domain_id)
+        left = fastdds_left(owned.join(), lease.domain_id)
         if reader is not None:
-            remove_port_files(lease.domain_id)
-    row['leftover_shm'] = len(left)
+            remove_dead_shm(lease.domain_id)
+    row['leftover_shm'] = sum(shm_group(name) not in reader_maps for name in left)
+    row['reader_shm'] = len(left) - row['leftover_shm']
     row['shm_files'] = len(shm_files())
     row['shm_left'] = ' '.join(left[:6])
     row['exit'] = proc.returncode
@@ -342,29 +374,40 @@ def held(row, fault):
 
 # --- the long launch's samples -------------------------------------------------------------
 
-def long_sampler(samples, stop):
+def long_sampler(samples, stop, steps):
+    """Every node's RSS and the step, every SAMPLE_S seconds and every 1 % of the measured steps (so that a short
+    long launch, the quick one's, is sampled through its measured steps however fast the machine runs it)."""
+    every = max(steps // 100, 1)
+
     def sample(proc, reader):
-        started = time.monotonic()
+        started = last = time.monotonic()
+        next_step = 0
         while proc.poll() is None and not stop.is_set():
-            row = {'t_s': round(time.monotonic() - started, 1), 'step': reader.step if reader else -1}
-            for child in descendants(proc.pid):
-                name = node_name(child)
-                if name.startswith('mtd_'):
-                    with contextlib.suppress(psutil.Error):
-                        row[name] = round(child.memory_info().rss / 2 ** 20, 1)
-            if len(row) > 2:
-                samples.append(row)
-            stop.wait(SAMPLE_S)
+            step = reader.step if reader else -1
+            if step >= next_step or time.monotonic() - last >= SAMPLE_S or last == started:
+                row = {'t_s': round(time.monotonic() - started, 1), 'step': step}
+                for child in descendants(proc.pid):
+                    name = node_name(child)
+                    if name.startswith('mtd_'):
+                        with contextlib.suppress(psutil.Error):
+                            row[name] = round(child.memory_info().rss / 2 ** 20, 1)
+                if len(row) > 2:
+                    samples.append(row)
+                    last = time.monotonic()
+                    next_step = max(step, 0) + every
+            stop.wait(0.1)
     return sample
 
 
-def rates(samples, warmup, window=6):
-    """steps/s between each sample and the one `window` samples before it, from the first measured step on."""
+def rates(samples, warmup, window_s=30.0):
+    """steps/s over the `window_s` seconds before each sample, from the first measured step on."""
     out = []
-    for i, row in enumerate(samples):
-        j = max(i - window, 0)
+    j = 0
+    for row in samples:
+        while j + 1 < len(samples) and samples[j + 1]['t_s'] <= row['t_s'] - window_s:
+            j += 1
         dt = row['t_s'] - samples[j]['t_s']
-        ok = row['step'] >= warmup and samples[j]['step'] >= warmup and dt > 0
+        ok = row['step'] >= warmup and samples[j]['step'] >= warmup and dt >= window_s
         out.append(round((row['step'] - samples[j]['step']) / dt, 1) if ok else '')
     return out
 
@@ -439,8 +482,9 @@ def soak(args):
             if args.long_steps:
                 long_spec = {'run': 'long', 'kind': 'long', 'algorithm': args.long_algorithm, 'case': args.long_case,
                              'seed': 1, 'steps': args.long_steps, 'warmup': args.warmup}
+                sampler = long_sampler(samples, stop, args.long_steps)
                 long_thread = threading.Thread(target=lambda: long_row.update(launch(
-                    long_spec, work, 300 + args.long_steps, sampler=long_sampler(samples, stop))), daemon=True)
+                    long_spec, work, 300 + args.long_steps, sampler=sampler)), daemon=True)
                 long_thread.start()
             t0 = time.monotonic()
 
@@ -478,7 +522,8 @@ def soak(args):
                                         f'{args.hogs} CPU hogs, beside {shorts} short launches; {started}')
     print()
     print_rows(rows, ['run', 'kind', 'algorithm', 'case', 'seed', 'exit', 'outcome', 'equals_sim', 'wall_s',
-                      'fault_step', 'bag_report', 'leftover_procs', 'leftover_ports', 'leftover_shm', 'held'])
+                      'fault_step', 'bag_report', 'leftover_procs', 'leftover_ports', 'leftover_shm', 'reader_shm',
+                      'held'])
     summary = summarize(rows, samples, args.warmup)
     print()
     for line in summary:
@@ -488,9 +533,12 @@ def soak(args):
 
 
 def print_progress(row, flush=False):
+    left = (f'; left {row["leftover_procs"]} processes, {row["leftover_ports"]} ports, {row["leftover_shm"]} shm files'
+            f' ({row["shm_left"]})' if row['held'] != 'yes' else '')
+    reader = f'; {row["reader_shm"]} shm files of the reader' if row['reader_shm'] else ''
     print(f'  {row["run"]}: {row["kind"]} {row["algorithm"]}/{row["case"]} seed {row["seed"]}: {row["outcome"]} '
-          f'(exit {row["exit"]}, {row["wall_s"]} s{", " + row["why"] if row["why"] else ""}) held {row["held"]}',
-          flush=flush)
+          f'(exit {row["exit"]}, {row["wall_s"]} s{", " + row["why"] if row["why"] else ""}) held {row["held"]}'
+          f'{left}{reader}', flush=flush)
 
 
 def summarize(rows, samples, warmup):
@@ -505,7 +553,8 @@ def summarize(rows, samples, warmup):
                      + f'; equal to mtd sim {sum(r["equals_sim"] == "yes" for r in mine)} of '
                      f'{sum(r["equals_sim"] != "" for r in mine)} whole; held {sum(r["held"] == "yes" for r in mine)}'
                      f'; leftovers: {sum(r["leftover_procs"] for r in mine)} processes, '
-                     f'{sum(r["leftover_ports"] for r in mine)} ports, {sum(r["leftover_shm"] for r in mine)} shm files')
+                     f'{sum(r["leftover_ports"] for r in mine)} ports, {sum(r["leftover_shm"] for r in mine)} shm files'
+                     f' (and {sum(r["reader_shm"] for r in mine)} of the soak\'s reader)')
         for r in mine:
             if r['outcome'] != 'whole' and kind == 'short':
                 lines.append(f'  run {r["run"]} ({r["algorithm"]}/{r["case"]} seed {r["seed"]}) {r["outcome"]}: '

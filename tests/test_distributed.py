@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 
 from mtd_bringup.launch import launch_run
-from mtd_bringup.processes import isolated_env, resolve_executable
+from mtd_bringup.processes import SHM, isolated_env, mapped_shm, remove_dead_shm, resolve_executable, shm_in_use
 from mtd_core.algorithms import REGISTRY
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario, resolve_path
@@ -207,3 +208,70 @@ def test_a_node_with_a_bad_scenario_exits_2_with_one_line(tmp_path, domain):
         lines = [line for line in proc.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and 'Traceback' not in proc.stderr, proc.stderr
         assert str(bad) in lines[0]
+
+
+PARTICIPANT = '''
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node('port_check')
+pub = node.create_publisher(String, 'port_check', 10)
+node.create_subscription(String, 'port_check', lambda msg: None, 10)
+node.create_timer(0.2, lambda: pub.publish(String(data='x')))
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+node.destroy_node()
+rclpy.try_shutdown()
+'''
+
+
+def _files_of_ports(ports):
+    ports = list(ports)
+    return sorted(name for name in os.listdir(SHM) if any(name in (f'fastrtps_port{p}', f'fastrtps_port{p}_el',
+                                                                      f'sem.fastrtps_port{p}_mutex') for p in ports))
+
+
+def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_live_ones_kept(domain):
+    """kill -9 of one of three participants: its segment, its ports and the ports of one that then closed are dead
+    and removed, though the third still maps them; its own (lock file held) are kept, and go once it closes too."""
+    env = isolated_env(domain)
+    procs = [subprocess.Popen([sys.executable, '-c', PARTICIPANT], env=env, start_new_session=True,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(3)]
+    try:
+        owned = [set() for _ in procs]
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            owned = [{int(n[len('fastrtps_port'):-3]) for n in mapped_shm([p.pid])
+                      if n.startswith('fastrtps_port') and n.endswith('_el')} for p in procs]
+            maps = mapped_shm([procs[2].pid])
+            if all(len(o) >= 2 for o in owned) and all(f'fastrtps_port{q}' in maps for o in owned[:2] for q in o):
+                break
+            time.sleep(0.5)
+        assert all(len(o) >= 2 for o in owned), owned      # one in the domain's range, one from 7000
+        killed, closed, live = owned
+        segments = [f'{n[:-3]}{suffix}' for n in mapped_shm([procs[0].pid])      # its own: it holds their lock files
+                    if re.fullmatch(r'fastrtps_[0-9a-f]{16}_el', n) for suffix in ('', '_el')]
+        assert segments
+        os.killpg(procs[0].pid, signal.SIGKILL)
+        procs[0].wait()
+        os.killpg(procs[1].pid, signal.SIGINT)
+        procs[1].wait(60)
+        assert _files_of_ports(killed | closed), 'Fast DDS removed them itself: nothing to check'
+        remove_dead_shm(domain)
+        # a port numbered from 7000 is the machine's: another participant may have taken a dead one already
+        assert _files_of_ports(p for p in killed | closed if not shm_in_use(f'port{p}')) == []
+        assert not any((SHM / name).exists() for name in segments)
+        port_files = [('fastrtps_port', ''), ('fastrtps_port', '_el'), ('sem.fastrtps_port', '_mutex')]
+        assert _files_of_ports(live) == sorted(f'{pre}{p}{post}' for p in live for pre, post in port_files)
+        os.killpg(procs[2].pid, signal.SIGINT)
+        procs[2].wait(60)
+        remove_dead_shm(domain)
+        assert _files_of_ports(p for p in live if not shm_in_use(f'port{p}')) == []
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 
-# Out of `make test` (make soak-test runs them): on the kernels' faster lockstep the quick soak's 400-step long
-# launch ends before its RSS is sampled, and after a kill -9 of the world or the evaluator Fast DDS port files
-# stay in /dev/shm (docs/reliability.md, open items).
+# Out of `make test` for their minutes (make soak-test runs them): beside their hogs each takes 1 to 5 minutes on
+# a loaded machine. tests/test_distributed.py checks the port clean-up after a kill -9 in `make test`.
 pytestmark = pytest.mark.soak
 
 REPO = Path(__file__).resolve().parents[1]
@@ -21,14 +20,14 @@ SOAK.loader.exec_module(soak)
 
 def test_the_quick_soak_runs_whole_or_explained_and_leaves_nothing(tmp_path):
     proc = subprocess.run([sys.executable, str(REPO / 'benchmarks' / 'soak.py'), '--quick', '--out', str(tmp_path)],
-                          capture_output=True, text=True, timeout=240)
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rows = list(csv.DictReader(open(tmp_path / 'runs.csv')))
     assert [r['kind'] for r in rows] == ['short', 'short', 'long']
     for r in rows:
         assert r['outcome'] in ('whole', 'degraded') and r['held'] == 'yes', r
         assert (r['outcome'] == 'whole') == (r['equals_sim'] == 'yes'), r
-        assert r['leftover_procs'] == r['leftover_ports'] == r['leftover_shm'] == '0', r
+        assert r['leftover_procs'] == r['leftover_ports'] == r['leftover_shm'] == r['reader_shm'] == '0', r
         assert r['outcome'] == 'whole' or r['why'], r
     assert rows[-1]['bag_report'] in ('whole', 'partial')
     samples = list(csv.DictReader(open(tmp_path / 'long.csv')))
@@ -59,5 +58,5 @@ def test_a_fault_under_load_is_degraded_or_failed_never_normal_and_its_bag_reads
     else:
         assert row['one_line'] and fault.split('-')[1] in row['why'], row
     assert row['bag_report'] in ('whole', 'partial', 'empty'), row
-    assert row['leftover_procs'] == row['leftover_ports'] == row['leftover_shm'] == 0, row
+    assert row['leftover_procs'] == row['leftover_ports'] == row['leftover_shm'] == 0, (row['shm_left'], row)
     assert row['held'] == 'yes', row

@@ -250,63 +250,76 @@ def _signal_group(proc, sig):
 
 
 def clean_shared_memory(env):
-    """Killed Fast DDS participants leave files in /dev/shm: `fastdds shm clean` removes their segments,
-    `remove_port_files` the port files of the run's domain, which shm clean keeps.
-
-    Best effort: on a starved machine shm clean can outlast its 30 s (seen at nice 19 beside load
-    average 30); it is killed and the run's end goes on, the next clean-up sweeps what it left.
-    """
-    fastdds = Path(sys.prefix) / 'bin' / 'fastdds'
-    if fastdds.exists():
-        with contextlib.suppress(subprocess.TimeoutExpired, OSError):
-            subprocess.run([str(fastdds), 'shm', 'clean'], env=env, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL, timeout=30, check=False)
+    """Remove what killed Fast DDS participants left in /dev/shm (`remove_dead_shm`), the run's domain's ports too."""
     domain = env.get('ROS_DOMAIN_ID', '')
-    if domain.isdigit():
-        remove_port_files(int(domain))
+    remove_dead_shm(int(domain) if domain.isdigit() else None)
 
 
 SHM = Path('/dev/shm')
 #: Fast DDS's ports: 7400 + 250 * domain, then the domain's participants' (its shared-memory ports are the same numbers).
 PORT_BASE, PORT_DOMAIN_GAIN = 7400, 250
-_PORT_FILE = re.compile(r'(?:sem\.)?fastrtps_port(\d+)(?:_el|_mutex)?')
+#: The files of one Fast DDS object: a port (its ring buffer, lock file and named mutex) or a segment and its lock file.
+_SHM_FILE = re.compile(r'(?:sem\.)?fastrtps_(port\d+|[0-9a-f]{16})(?:_el|_sl|_mutex)?')
 
 
-def remove_port_files(domain_id):
-    """Remove the shared-memory port files of `domain_id` that no live process maps any more.
+def remove_dead_shm(domain_id=None):
+    """Remove the Fast DDS files in /dev/shm that no live participant uses any more.
 
-    A participant killed with SIGKILL leaves its port (a 52 KB ring buffer),
-    the port's lock file and its named mutex; `fastdds shm clean` removes the
-    segments but keeps these, so every killed run would leave about 20 files
-    in its domain. A port that some live process still maps (a run on the
-    same domain, a stranger in it) is left alone.
+    Each participant has segments and ports (a 52 KB ring buffer each: one in
+    its domain's range, one numbered from 7000 that no domain owns), each with
+    a lock file (_el, _sl when shared) that its owner holds locked while it
+    lives. One killed with SIGKILL leaves its own behind, unlocked; and since a
+    port goes only when the last process that opened it closes it, every port
+    it sent to outlives its listener with no lock file at all, which `fastdds
+    shm clean` (it looks for lock files) never finds: a killed run would leave
+    10 to 30 files. Dead here: an object whose lock file no process holds
+    (Fast DDS's own test, and shm clean's); a port without one that no live
+    process maps, or in `domain_id`'s range (a run that has ended) even one
+    that a live process maps (a viewer that talked to the run's nodes).
     """
-    low = PORT_BASE + PORT_DOMAIN_GAIN * domain_id
+    low = None if domain_id is None else PORT_BASE + PORT_DOMAIN_GAIN * domain_id
     try:
         names = os.listdir(SHM)
     except OSError:
         return
-    ports = {}
+    objects = {}
     for name in names:
-        match = _PORT_FILE.fullmatch(name)
-        if match and low <= int(match.group(1)) < low + PORT_DOMAIN_GAIN:
-            ports.setdefault(int(match.group(1)), []).append(name)
-    if not ports:
-        return
-    mapped = mapped_shm()
-    for port, files in ports.items():
-        if not any(name in mapped for name in files):
-            for name in files:
-                with contextlib.suppress(OSError):
-                    (SHM / name).unlink()
+        match = _SHM_FILE.fullmatch(name)
+        if match:
+            objects.setdefault(match.group(1), []).append(name)
+    mapped = None
+    for key, files in objects.items():
+        if any(name.endswith(('_el', '_sl')) for name in files):
+            if shm_in_use(key):
+                continue
+        elif not key.startswith('port'):
+            continue        # a segment without its lock file: being made, or not Fast DDS's to judge here
+        elif low is None or not low <= int(key[4:]) < low + PORT_DOMAIN_GAIN:
+            mapped = mapped_shm() if mapped is None else mapped
+            if any(name in mapped for name in files):
+                continue    # outside the run's range, a sender may have opened it before its listener came
+        for name in files:
+            with contextlib.suppress(OSError):
+                (SHM / name).unlink()
 
 
-def mapped_shm():
-    """The /dev/shm names any process this user may read maps or holds open."""
-    held = set()
-    for pid in os.listdir('/proc'):
-        if not pid.isdigit():
+def shm_in_use(key):
+    """Whether a live process holds the lock file of Fast DDS object `key` ('port7411', or a segment's 16 hex digits)."""
+    for suffix in ('_el', '_sl'):
+        try:
+            with open(SHM / f'fastrtps_{key}{suffix}', 'rb') as f:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        except OSError:
             continue
+    return False
+
+
+def mapped_shm(pids=None):
+    """The /dev/shm names the processes `pids` (any this user may read: None) map or hold open."""
+    held = set()
+    for pid in pids if pids is not None else (p for p in os.listdir('/proc') if p.isdigit()):
         with contextlib.suppress(OSError):
             for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
                 if '/dev/shm/' in line:
