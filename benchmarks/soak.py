@@ -12,8 +12,8 @@ case and algorithm): a normal exit with other numbers is WRONG, the worst
 outcome. After each run: the processes still alive that carry its token in
 their environment, the UDP and TCP ports of its domain still bound, and the
 Fast DDS files in /dev/shm that no live process holds of the ports and
-segments its processes owned (polled while it ran) or in its domain's port
-range; those the soak's own /mtd/histogram reader (a fault run's, the long
+segments its processes owned (polled while it ran, told from a later
+owner's by their inode) or in its domain's port range; those the soak's own /mtd/histogram reader (a fault run's, the long
 run's) still mapped when the run ended are counted apart (reader_shm).
 
 The long launch runs beside the short ones (started first, in a domain of
@@ -106,27 +106,36 @@ def shm_group(name):
     return segment.group(1) if segment else None
 
 
-def locks_held(pids):
-    """The Fast DDS objects whose lock file one of `pids` holds: the ports and segments those processes own."""
-    return {shm_group(name) for name in mapped_shm(pids) if name.endswith(('_el', '_sl'))} - {None}
+def inode(name):
+    with contextlib.suppress(OSError):
+        return os.stat(f'/dev/shm/{name}').st_ino
+    return None
+
+
+def owned_files(pids):
+    """The files (name, inode) of the Fast DDS ports and segments whose lock file one of `pids` holds: what
+    those processes own. The inode tells them from a later owner's: the ports numbered from 7000 are the
+    machine's, and another participant takes a free number as soon as it is free."""
+    groups = {shm_group(name) for name in mapped_shm(pids) if name.endswith(('_el', '_sl'))} - {None}
+    return {(name, inode(name)) for name in shm_files() if shm_group(name) in groups}
 
 
 def fastdds_left(owned, domain_id):
     """Fast DDS's /dev/shm files of a run that no live process holds: those of the ports and segments its
-    processes owned (held the lock file of while they ran), and every port in its domain's range."""
+    processes owned (the very files: same inode), and every port in its domain's range."""
     low = PORT_BASE + PORT_DOMAIN_GAIN * domain_id
     mine = {}
     for name in shm_files():
         group = shm_group(name)
         in_range = group and group.startswith('port') and low <= int(group[4:]) < low + PORT_DOMAIN_GAIN
-        if group in owned or in_range:
+        if in_range or (name, inode(name)) in owned:
             mine[name] = group
     held = {shm_group(name) for name in mapped_shm()}     # an object is held when any of its files is
     return sorted(name for name, group in mine.items() if group not in held)
 
 
 class OwnedWatcher:
-    """Polls which Fast DDS ports and segments the processes under a launcher own, while it runs."""
+    """Polls which Fast DDS files the processes under a launcher own, while it runs."""
 
     def __init__(self, proc):
         self.owned = set()
@@ -136,7 +145,7 @@ class OwnedWatcher:
 
     def _watch(self):
         while True:
-            self.owned |= locks_held([p.pid for p in descendants(self._proc.pid)])
+            self.owned |= owned_files([p.pid for p in descendants(self._proc.pid)])
             if self._proc.poll() is not None:
                 return
             time.sleep(1.0)
