@@ -240,8 +240,12 @@ def sim_k(algorithm, case, seed, steps, warmup):
 
 def report_bag(path, out):
     """`mtd report` on a bag: 'whole', 'partial', 'empty' (exit 2, one line) or what went wrong."""
-    proc = subprocess.run([*mtd_command(), 'report', str(path), '--json', '--out', str(out)], capture_output=True,
-                          text=True, timeout=600)
+    limit = 600 + 10 * path.stat().st_size // 2 ** 20      # 10 s a MB more: the long launch's bag is 180 MB
+    try:
+        proc = subprocess.run([*mtd_command(), 'report', str(path), '--json', '--out', str(out)], capture_output=True,
+                              text=True, timeout=limit)
+    except subprocess.TimeoutExpired:
+        return f'no answer in {limit} s'
     if 'Traceback' in proc.stderr:
         return 'TRACEBACK'
     if proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1:
@@ -499,22 +503,25 @@ def soak(args):
 
             def run_faults():
                 for fault_spec in fault_specs:
-                    rows.append(launch(fault_spec, work, 600, fault=fault_spec['kind']))
-                    print_progress(rows[-1], flush=True)
+                    keep(launch(fault_spec, work, 600, fault=fault_spec['kind']))
                 fault_specs.clear()
+
+            def keep(row):
+                rows.append(row)
+                print_progress(row, flush=True)
+                write_csv(out / 'runs.csv', rows, RUN_FIELDS)      # as it goes: a soak cut short keeps its rows
+
             for i, spec in enumerate(specs):
                 if args.minutes and time.monotonic() - t0 > args.minutes * 60:
                     print(f'soak: --minutes {args.minutes} spent: {i} of {len(specs)} short launches ran', flush=True)
                     break
                 if i == at:
                     run_faults()
-                rows.append(launch(spec, work, 300))
-                print_progress(rows[-1], flush=True)
+                keep(launch(spec, work, 300))
             run_faults()
             if long_thread is not None:
                 long_thread.join()
-                rows.append(long_row)
-                print_progress(long_row, flush=True)
+                keep(long_row)
     finally:
         stop.set()
         for hog in hogs:

@@ -249,10 +249,16 @@ def _signal_group(proc, sig):
         pass
 
 
-def clean_shared_memory(env):
-    """Remove what killed Fast DDS participants left in /dev/shm (`remove_dead_shm`), the run's domain's ports too."""
+def clean_shared_memory(env, settle=5.0):
+    """Remove what killed Fast DDS participants left in /dev/shm (`remove_dead_shm`), the run's domain's ports too.
+
+    A participant that talked to the run's nodes (a viewer) still maps their ports for a moment after they
+    are gone; while a dead port is kept for that, the sweep is repeated, for `settle` seconds at most.
+    """
     domain = env.get('ROS_DOMAIN_ID', '')
-    remove_dead_shm(int(domain) if domain.isdigit() else None)
+    deadline = time.monotonic() + settle
+    while remove_dead_shm(int(domain) if domain.isdigit() else None) and time.monotonic() < deadline:
+        time.sleep(0.5)
 
 
 SHM = Path('/dev/shm')
@@ -276,18 +282,19 @@ def remove_dead_shm(domain_id=None):
     (Fast DDS's own test, and shm clean's); a port without one that no live
     process maps, or in `domain_id`'s range (a run that has ended) even one
     that a live process maps (a viewer that talked to the run's nodes).
+    Returns how many dead ports it kept because a live process maps them.
     """
     low = None if domain_id is None else PORT_BASE + PORT_DOMAIN_GAIN * domain_id
     try:
         names = os.listdir(SHM)
     except OSError:
-        return
+        return 0
     objects = {}
     for name in names:
         match = _SHM_FILE.fullmatch(name)
         if match:
             objects.setdefault(match.group(1), []).append(name)
-    mapped = None
+    mapped, kept = None, 0
     for key, files in objects.items():
         if any(name.endswith(('_el', '_sl')) for name in files):
             if shm_in_use(key):
@@ -297,10 +304,12 @@ def remove_dead_shm(domain_id=None):
         elif low is None or not low <= int(key[4:]) < low + PORT_DOMAIN_GAIN:
             mapped = mapped_shm() if mapped is None else mapped
             if any(name in mapped for name in files):
-                continue    # outside the run's range, a sender may have opened it before its listener came
+                kept += 1   # outside the run's range, a sender may have opened it before its listener came
+                continue
         for name in files:
             with contextlib.suppress(OSError):
                 (SHM / name).unlink()
+    return kept
 
 
 def shm_in_use(key):
