@@ -135,20 +135,25 @@ def fastdds_left(owned, domain_id):
 
 
 class OwnedWatcher:
-    """Polls which Fast DDS files the processes under a launcher own, while it runs."""
+    """Polls which Fast DDS files the processes under a launcher own while it runs, and what this process (the
+    soak's reader) maps: the last look before the launcher's end is what its clean-up had to leave to the reader."""
 
-    def __init__(self, proc):
-        self.owned = set()
-        self._proc = proc
+    def __init__(self, proc, reader):
+        self.owned, self.reader_maps = set(), set()
+        self._proc, self._reader = proc, reader
         self._thread = threading.Thread(target=self._watch, daemon=True)
         self._thread.start()
 
     def _watch(self):
         while True:
             self.owned |= owned_files([p.pid for p in descendants(self._proc.pid)])
+            if self._reader:
+                maps = {shm_group(name) for name in mapped_shm([os.getpid()])}
             if self._proc.poll() is not None:
                 return
-            time.sleep(1.0)
+            if self._reader:
+                self.reader_maps = maps
+            time.sleep(0.5)
 
     def join(self):
         self._thread.join(10)
@@ -296,7 +301,7 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
                     log['fault_step'] = 'injecting'
                     inject(fault, proc.pid, step, log)
             reader.on_step.append(maybe_inject)
-        owned = OwnedWatcher(proc)
+        owned = OwnedWatcher(proc, reader is not None)
         watcher = None
         if sampler is not None:
             watcher = threading.Thread(target=sampler, args=(proc, reader), daemon=True)
@@ -329,7 +334,8 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
         if reader is not None:
             # A participant that talked to the nodes (a viewer, for a user) maps their ports past the launcher's
             # clean-up, and its own port outlives it when a killed node had it open: counted apart, then removed.
-            reader_maps = {shm_group(name) for name in mapped_shm([os.getpid()])}
+            owned.join()
+            reader_maps = owned.reader_maps | {shm_group(name) for name in mapped_shm([os.getpid()])}
             reader.close()
             time.sleep(0.5)
         left = fastdds_left(owned.join(), lease.domain_id)
