@@ -72,7 +72,7 @@ test: setup
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q --durations=25 -m 'not soak' tests
 
-# The soak's quick mode and the faults under load (tests/test_soak.py), apart from `make test` while they fail.
+# The soak's quick mode and the faults under load (tests/test_soak.py), apart from `make test` for their minutes.
 soak-test: setup
 	$(BIN)/python -m pytest -q -m soak tests/test_soak.py
 
