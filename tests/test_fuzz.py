@@ -112,7 +112,7 @@ def _set(data, dotted, value):
         node = node[part]
     last = parts[-1]
     if isinstance(node, list):
-        if int(last) < len(node):
+        if last.isdigit() and int(last) < len(node):      # a list made by an earlier change has no named field
             node[int(last)] = value
     else:
         node[last] = value
@@ -134,6 +134,7 @@ def check_scenario_text(text):
 
 
 @example(changes=[('obstacles.clearance', 136)])      # issue 24: the layout error did not name the file
+@example(changes=[('obstacles', []), ('obstacles.count', 0.0)])     # nightly: the test's own _set failed on it
 @given(st.lists(st.tuples(st.sampled_from(FIELDS + PARAMS), VALUES | NUMBERS), min_size=1, max_size=4))
 def test_fuzzed_scenario_fields_give_a_scenario_or_one_line(changes):
     data = yaml.safe_load(STANDARD)
