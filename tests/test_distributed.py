@@ -165,6 +165,7 @@ pubs = {
     'obstacles': node.create_publisher(Marker, topics.OBSTACLES, topics.LATCHED),
 }
 end = time.monotonic() + float(sys.argv[1])
+flooding = False
 while time.monotonic() < end:
     nan = TwistStamped(); nan.twist.linear.x = math.nan; nan.header.stamp.sec = 1
     off = TwistStamped(); off.header.stamp.nanosec = 12345; off.twist.linear.x = 100.0
@@ -179,6 +180,9 @@ while time.monotonic() < end:
     h = UInt32MultiArray(); h.data = [1, 2, 3]
     pubs['hist'].publish(h)
     m = Marker(); m.type = Marker.SPHERE; pubs['obstacles'].publish(m)
+    if not flooding:
+        print('flooding', flush=True)
+        flooding = True
     time.sleep(0.01)
 node.destroy_node()
 rclpy.try_shutdown()
@@ -186,22 +190,21 @@ rclpy.try_shutdown()
 
 
 @pytest.mark.parametrize('algorithm', [a for a in ('sj', 'random') if a in REGISTRY][:1])
-def test_malformed_and_hostile_messages_on_every_topic_are_dropped(algorithm, tmp_path):
+def test_malformed_and_hostile_messages_on_every_topic_are_dropped(algorithm, tmp_path, domain):
     script = tmp_path / 'hostile.py'
     script.write_text(HOSTILE)
-    hostile = []
-
-    def start_hostile(domain_id, procs):
-        # It floods until the run is over (killed below), however slowly the machine starts the nodes.
-        hostile.append(subprocess.Popen([sys.executable, str(script), '600'], env=isolated_env(domain_id),
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
-
+    # It floods from before the nodes start until the run is over (killed below): a run that a fast machine
+    # finishes while the flooder is still importing rclpy would hear none of it.
+    with open(tmp_path / 'hostile.log', 'w') as log:
+        hostile = subprocess.Popen([sys.executable, str(script), '600'], env=isolated_env(domain),
+                                   stdout=subprocess.PIPE, stderr=log, text=True)
     try:
-        scenario, summary = _launch('standard', 'unknown', algorithm, 4, on_start=start_hostile)
+        if hostile.stdout.readline().strip() != 'flooding':
+            pytest.fail(f'the flooder did not start: {(tmp_path / "hostile.log").read_text()[-2000:]}')
+        scenario, summary = _launch('standard', 'unknown', algorithm, 4, domain_id=domain)
     finally:
-        for p in hostile:
-            p.kill()
-            p.wait()
+        hostile.kill()
+        hostile.wait()
     assert summary['complete'] and summary['dead'] == []
     kinds = {row['kind'] for row in summary['dropped']}
     assert 'bad seal' in kinds, summary['dropped']
