@@ -209,34 +209,42 @@ def plot(rows, best, path):
     fig.savefig(path, dpi=110)
 
 
-def reachable(args, paper_path):
-    """Each row of the paper's table against the grid's mobile ceiling of its case (standard config), and the MAEs."""
+def reachable_rows(grid, paper_path):
+    """Each row of the paper's table against the grid's mobile ceiling of its case (standard config), and the MAEs.
+
+    Returns (the markdown table's lines, {'all' | 'reachable' | 'known' | 'unknown': (MAE, numbers)}, runs per
+    cell): 'reachable' is over the rows whose seen fraction is not above the ceiling's 95% interval.
+    """
     paper = read_paper_table(paper_path)
     runs = {}
-    for line in (Path(args.grid) / 'runs.jsonl').read_text().splitlines():
+    for line in (Path(grid) / 'runs.jsonl').read_text().splitlines():
         row = json.loads(line)
         if row['config'] == 'standard' and not row.get('set'):
             runs.setdefault((row['algorithm'], row['case']), {})[row['run']] = np.array(row['fractions'][:4])
     ceiling = {case: interval([1.0 - f[0] for f in runs[('mobile_ceiling', case)].values()])
                for case in ('known', 'unknown')}
-    print("| row | paper's seen | ours, seen | mobile ceiling, seen | paper above the ceiling by | reachable |")
-    print('|---|---|---|---|---|---|')
-    errors, reach_errors = [], []
+    lines = ["| row | paper's seen (1 - k0) | ours, seen | mobile ceiling, seen | paper above the ceiling by | reachable |",
+             '|---|---|---|---|---|---|']
+    errors = {'all': [], 'reachable': [], 'known': [], 'unknown': []}
     for (algorithm, case), theirs in paper.items():
         ours = np.mean(list(runs[(algorithm, case)].values()), axis=0)
         mean, half = ceiling[case]
         seen = 1.0 - theirs[0]
-        above = seen - mean
         ok = seen <= mean + half
         diffs = list(np.abs(ours - np.array(theirs)))
-        errors += diffs
-        if ok:
-            reach_errors += diffs
-        print(f'| {algorithm} ({case[0].upper()}) | {seen:.2f} | {1.0 - ours[0]:.3f} | {mean:.3f} ± {half:.3f} | '
-              f'{above:+.3f} | {"yes" if ok else "**no**"} |')
-    n_runs = min(len(r) for r in runs.values())
-    print(f'\nMAE over all {len(errors)} numbers: {np.mean(errors):.3f}; over the {len(reach_errors)} numbers of the '
-          f'rows at or below the mobile ceiling: {np.mean(reach_errors):.3f} ({n_runs} runs per cell)')
+        for kind in ('all', case) + (('reachable',) if ok else ()):
+            errors[kind] += diffs
+        lines.append(f'| {algorithm} ({case[0].upper()}) | {seen:.2f} | {1.0 - ours[0]:.3f} | {mean:.3f} ± {half:.3f} | '
+                     f'{seen - mean:+.3f} | {"yes" if ok else "**no**"} |')
+    mae = {kind: (float(np.mean(e)) if e else float('nan'), len(e)) for kind, e in errors.items()}
+    return lines, mae, min(len(r) for r in runs.values())
+
+
+def reachable(args, paper_path):
+    lines, mae, n_runs = reachable_rows(args.grid, paper_path)
+    print('\n'.join(lines))
+    print(f"\nMAE over all {mae['all'][1]} numbers: {mae['all'][0]:.3f}; over the {mae['reachable'][1]} numbers of the "
+          f"rows at or below the mobile ceiling: {mae['reachable'][0]:.3f} ({n_runs} runs per cell)")
 
 
 def main():
