@@ -198,6 +198,28 @@ def test_an_interrupted_sweep_resumes_without_recomputing_a_run(reference, tmp_p
     assert (out / 'table2.csv').read_bytes() == (reference / 'table2.csv').read_bytes()
 
 
+def test_a_ctrl_c_while_the_cluster_starts_is_one_line_and_leaves_no_process(tmp_path):
+    """Hit while the workers' forkserver imports Dask: it, a worker and Dask's exit hook each printed a traceback."""
+    proc = subprocess.Popen(mtd_command(tmp_path / 'early', '--jobs', '2'), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        def forkserver():
+            return [c for c in psutil.Process(proc.pid).children(recursive=True)
+                    if 'multiprocessing.forkserver' in ' '.join(c.cmdline())]
+        wait_for(lambda: forkserver() or proc.poll() is not None, 120, 'forkserver')
+        children = psutil.Process(proc.pid).children(recursive=True)
+        assert proc.poll() is None and not lines(tmp_path / 'early'), 'the cluster had started before the Ctrl-C'
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            stop(proc)
+    assert proc.returncode == 130, stderr
+    assert stderr.rstrip().endswith('mtd experiments: interrupted') and 'Traceback' not in stderr, stderr
+    _, alive = psutil.wait_procs(children, timeout=15)
+    assert not alive, alive
+
+
 def test_a_run_that_raises_is_reported_once_and_the_others_are_kept(tmp_path):
     import io
 

@@ -18,6 +18,6 @@ setup(
     description='The mtd command line: sim, experiments, launch, replay, report, bandwidth.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['mtd = mtd_bringup.cli:main'],
+        'console_scripts': ['mtd = mtd_bringup.entry:main'],
     },
 )

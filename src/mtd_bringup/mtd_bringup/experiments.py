@@ -24,6 +24,7 @@ import hashlib
 import itertools
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -197,11 +198,53 @@ def dask_client(scheduler=None, jobs=None):
         return
     # Workers forked from one server that imported Dask and numpy start in a fraction of the time of each
     # importing them itself (spawn, Dask's default): seconds on a small grid.
-    with dask.config.set({'distributed.worker.multiprocessing-method': 'forkserver'}):
+    with dask.config.set({'distributed.worker.multiprocessing-method': 'forkserver'}), ctrl_c_deferred() as release:
+        start_forkserver_deaf_to_ctrl_c()
         cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR, preload=['mtd_bringup.dask_worker'])
         with cluster, Client(cluster, set_as_default=False) as client:
+            release()
             yield client
+
+
+def start_forkserver_deaf_to_ctrl_c():
+    """Start the server the workers fork from with SIGINT blocked, which it and the workers inherit.
+
+    A Ctrl-C reaches every process of the terminal's group: it broke the server's imports with a traceback, and
+    each worker's run with another. The cluster's close stops the workers; the server goes when this process does.
+    Blocked, not ignored: a Ctrl-C meanwhile waits for this thread.
+    """
+    from multiprocessing import forkserver, resource_tracker
+
+    from distributed.utils import get_mp_context
+    get_mp_context()                        # sets the server's preloaded modules, as Dask would
+    resource_tracker.ensure_running()       # first: it blocks SIGINT for itself, then unblocks it in this thread
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+@contextlib.contextmanager
+def ctrl_c_deferred():
+    """Keep a Ctrl-C from interrupting what runs until `release()`, which raises it then: a half-made cluster cannot close.
+
+    Interrupted inside LocalCluster(), Dask's exit hook tried to close a cluster still starting, with a traceback.
+    """
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
+
+    def release():
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            caught.clear()
+            raise KeyboardInterrupt
+
+    try:
+        yield release
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_name(task):
