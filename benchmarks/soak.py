@@ -5,7 +5,8 @@ them, optional CPU hogs and faults; how each run ended, what it left behind, the
                                         [--hogs 2] [--faults] [--minutes M] [--out out/soak] [--quick]
 
 Each launch is the real command line (`mtd launch --json`, a bag, its own
-leased ROS domain), run to its end; its outcome is its exit code: 0 whole,
+leased ROS domain; the standard scenario with the learned policy's bundled
+weights, written to the output folder), run to its end; its outcome is its exit code: 0 whole,
 3 degraded, anything else failed, and hung when it outlives its time limit.
 A whole run must give `mtd sim`'s numbers (computed here, once per seed,
 case and algorithm): a normal exit with other numbers is WRONG, the worst
@@ -57,9 +58,11 @@ from mtd_bringup.processes import PORT_BASE, PORT_DOMAIN_GAIN, DomainLease, mapp
 from mtd_core import metrics
 from mtd_core.algorithms import REGISTRY
 from mtd_core.engine import run_once
-from mtd_core.scenario import load_scenario
+from mtd_core.scenario import load_scenario, with_overrides
 
+#: The scenario every launch runs: the bundled standard one, with the learned policy's weights (written by main).
 SCENARIO = 'standard'
+POLICY_WEIGHTS = Path(__file__).resolve().parents[1] / 'examples' / 'learned-policy' / 'weights.npz'
 TOKEN_VAR = 'MTD_SOAK_TOKEN'
 FAULTS = ('kill-agent', 'stop-agent', 'kill-world', 'kill-evaluator')
 #: The node a fault hits, by its --ros-args node name.
@@ -227,6 +230,13 @@ class StepReader:
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)
         self.thread.join(5)
+
+
+def soak_scenario(out):
+    """The standard scenario as a file, with the weights of the policy (its one field without a default) bundled."""
+    path = Path(out) / 'scenario.yaml'
+    path.write_text(with_overrides(load_scenario('standard'), {'algorithms.policy.weights': str(POLICY_WEIGHTS)}).text)
+    return str(path)
 
 
 # --- one launch ----------------------------------------------------------------------------
@@ -480,6 +490,8 @@ def write_csv(path, rows, fields):
 def soak(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    global SCENARIO
+    SCENARIO = soak_scenario(out)
     algorithms = args.algorithms
     specs = plan(args.launches, args.steps, args.warmup, args.seeds, algorithms)
     faults = list(FAULTS) if args.faults else []
