@@ -4,6 +4,7 @@ Whatever runs the runs (a cluster that loses a worker, the default LocalCluster,
 stored result and the tables must be the same bytes; an interrupted sweep resumes without recomputing a run.
 """
 
+import contextlib
 import json
 import os
 import signal
@@ -55,12 +56,31 @@ def wait_for(condition, seconds, what):
         time.sleep(0.05)
 
 
-def stop(proc, sig=signal.SIGKILL):
-    """Signal `proc`'s whole session (a dask worker's nanny and its worker process) and reap it."""
-    try:
-        os.killpg(proc.pid, sig)
-    except ProcessLookupError:
-        pass
+def stop(proc):
+    """SIGTERM `proc`'s whole session (a dask worker's nanny, its worker process, their resource tracker), then SIGKILL.
+
+    The tracker ignores SIGTERM and unlinks the semaphores of the others once they are gone; SIGKILLed with them,
+    it left 12 in /dev/shm.
+    """
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=30)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def kill_worker(proc):
+    """SIGKILL a `dask worker`'s nanny and worker process, as on a lost host; their tracker stays to unlink semaphores."""
+    tracker = 'multiprocessing.resource_tracker'
+    for victim in [psutil.Process(proc.pid), *psutil.Process(proc.pid).children(recursive=True)]:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            if tracker not in ' '.join(victim.cmdline()):
+                victim.kill()
     proc.wait(timeout=30)
 
 
@@ -116,7 +136,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run_and_changes_no_digit(cluster, re
         names = {address: w['name'] for address, w in client.scheduler_info()['workers'].items()}
         holders = [names[address] for address, keys in client.has_what().items()
                    if any(str(key).startswith('mtd-run-') for key in keys)]
-        stop(workers[int((holders or ['w0'])[0][1:])])
+        kill_worker(workers[int((holders or ['w0'])[0][1:])])
         stored = lines(out)
         stdout, stderr = proc.communicate(timeout=300)
     finally:
