@@ -6,8 +6,9 @@ equal part of what is left, so one that finishes early leaves its time to the
 next. Once a test's part is spent, the draws Hypothesis still makes are passed
 without running the test, and the summary says so (cut short, examples run). A
 test that has failed is never cut: its shrinking and the replay of the failure
-run to the end. The summary has one line per property: the examples run, the
-failing ones among them (shrinking included), the seconds and the outcome.
+run to the end. Nor is one that has run fewer than MIN_RUN examples. The
+summary has one line per property: the examples run, the failing ones among
+them (shrinking included), the seconds and the outcome.
 """
 
 import os
@@ -16,6 +17,9 @@ import time
 import pytest
 from hypothesis.errors import StopTest, UnsatisfiedAssumption
 
+#: Examples a property runs whatever its share: the draws cut short still cost time, and on a busy host the last
+#: properties' shares were spent before they started (0 examples run, and "passed").
+MIN_RUN = 50
 _RESULTS = []
 _STATE = {'left': None, 'tests': 0}
 
@@ -41,7 +45,7 @@ def pytest_runtest_call(item):
     inner = hypothesis.inner_test
 
     def budgeted(*args, **kwargs):
-        if time.monotonic() - started > share and not result['failing']:
+        if time.monotonic() - started > share and result['run'] >= MIN_RUN and not result['failing']:
             result['not_run'] += 1
             return None
         result['run'] += 1
