@@ -597,10 +597,12 @@ def summarize(rows, samples, warmup):
     if len(measured) >= 2:
         nodes = sorted({k for row in samples for k in row if k.startswith('mtd_')})
         first, last = measured[len(measured) // 10], measured[-1]
-        growth = ', '.join(f'{n.removeprefix("mtd_")} {first.get(n, 0):.0f} -> {last.get(n, 0):.0f}'
-                           for n in nodes)
+
+        def last_alive(node):       # the agents end before the last sample, which has no RSS of theirs
+            return next((s[node] for s in reversed(measured) if s.get(node) not in (None, '')), 0)
+        growth = ', '.join(f'{n.removeprefix("mtd_")} {first.get(n, 0):.0f} -> {last_alive(n):.0f}' for n in nodes)
         lines.append(f'long: RSS MiB from step {first["step"]} ({first["t_s"] / 60:.1f} min) to step {last["step"]} '
-                     f'({last["t_s"] / 60:.1f} min): {growth}')
+                     f'({last["t_s"] / 60:.1f} min; each node\'s last sample while it ran): {growth}')
         steps_s = [s['steps_s'] for s in measured if s.get('steps_s') != '']
         if steps_s:
             tenth = max(len(steps_s) // 10, 1)
