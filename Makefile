@@ -76,7 +76,7 @@ test: setup
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q --durations=25 -m 'not soak' -n $(TEST_WORKERS) --dist loadgroup tests
 
-# The soak's quick mode and the faults under load (tests/test_soak.py), apart from `make test`: minutes each, and the kill -9 of the world still leaves a port file in some runs.
+# The soak's quick mode and the faults under load (tests/test_soak.py), apart from `make test`: minutes each.
 soak-test: setup
 	$(BIN)/python -m pytest -q -m soak tests/test_soak.py
 

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -238,6 +239,22 @@ def test_a_ctrl_c_while_the_cluster_starts_is_one_line_and_leaves_no_process(tmp
     assert stderr.rstrip().endswith('mtd experiments: interrupted') and 'Traceback' not in stderr, stderr
     _, alive = psutil.wait_procs(children, timeout=15)
     assert not alive, alive
+
+
+def test_a_cluster_made_off_the_main_thread_needs_no_signal_handler():
+    """Only the main thread may set one: a library caller's thread gets the cluster without the Ctrl-C deferral."""
+    errors = []
+
+    def make():
+        try:
+            with experiments.ctrl_c_deferred() as release:
+                release()
+        except Exception as exc:        # any error is the finding
+            errors.append(exc)
+    thread = threading.Thread(target=make)
+    thread.start()
+    thread.join()
+    assert errors == []
 
 
 def test_a_run_that_raises_is_reported_once_and_the_others_are_kept(tmp_path):

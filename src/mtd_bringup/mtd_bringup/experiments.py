@@ -26,6 +26,7 @@ import json
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -232,6 +233,9 @@ def ctrl_c_deferred():
 
     Interrupted inside LocalCluster(), Dask's exit hook tried to close a cluster still starting, with a traceback.
     """
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None          # only the main thread hears SIGINT, and only it may set a handler
+        return
     caught = []
     previous = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
 
