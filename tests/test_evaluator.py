@@ -89,7 +89,8 @@ def test_the_meter_charges_each_observation_and_command_the_bytes_the_world_and_
         (topics.command_topic(i), convert.command_msg(WARMUP, i, commands[i])) for i in range(evaluator.n)]
     tallies = {topic: tally.bytes for (_, topic, _), tally in evaluator.meter.tallies.items()}
     assert tallies == {topic: len(data) for topic, data in sent}
-    assert evaluator.counts[WARMUP].tolist() == snapshot.detection_counts().tolist()
+    assert evaluator.counted.tolist() == [True] + [False] * (evaluator.steps - 1)
+    assert evaluator.counts[0].tolist() == snapshot.detection_counts().tolist()
 
 
 def test_a_step_record_that_lies_about_what_it_holds_is_dropped_as_malformed(evaluator):
@@ -100,4 +101,4 @@ def test_a_step_record_that_lies_about_what_it_holds_is_dropped_as_malformed(eva
         evaluator.take(topics.STEP, auth.WORLD, convert.step_record(fewer_sensors, {}, ()))
     with pytest.raises(convert.MessageError, match='a sensor twice or one the run does not have'):
         evaluator.take(topics.STEP, auth.WORLD, convert.step_record(snapshot, {7: np.zeros(2)}, ()))
-    assert evaluator.counts == {}
+    assert not evaluator.counted.any()

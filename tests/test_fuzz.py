@@ -11,6 +11,7 @@ import io
 import json
 import os
 import re
+import resource
 import signal
 import struct
 import subprocess
@@ -70,6 +71,17 @@ def time_limit(seconds, wall=None):
         signal.setitimer(signal.ITIMER_REAL, 0)
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+def _cpu_limit():
+    resource.setrlimit(resource.RLIMIT_CPU, (CPU_LIMIT_S, CPU_LIMIT_S))
+
+
+#: A command's own process, bounded by the CPU it takes (SIGXCPU past CPU_LIMIT_S), not by the clock: `make fuzz`
+#: runs at nice 19, and on a busy host a refusal's imports alone outlasted a 120 s wall limit (10 failures,
+#: 2026-12-20). The wall limit is left for a process that hangs without computing.
+CPU_LIMIT_S = 60
+CPU_BOUNDED = dict(preexec_fn=_cpu_limit, timeout=1800)
 
 
 def one_line_error(text, source=''):
@@ -368,7 +380,7 @@ def test_fuzzed_arguments_of_the_other_commands_parse_or_exit_2(command_pairs):
 ])
 def test_each_cli_limit_is_one_line_and_exit_2_in_a_real_process(args, expected, tmp_path):
     proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', *args], capture_output=True, text=True,
-                          timeout=120, cwd=tmp_path)
+                          cwd=tmp_path, **CPU_BOUNDED)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and 'Traceback' not in proc.stderr, proc.stderr
@@ -597,7 +609,7 @@ def test_mtd_replay_in_a_real_process_on_corrupted_bags(small_bag, tmp_path):
         path = tmp_path / f'bad{i}.mcap'
         path.write_bytes(content)
         proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', 'replay', str(path), '--fast', '--delay', '0'],
-                              capture_output=True, text=True, timeout=120, env=env)
+                              capture_output=True, text=True, env=env, **CPU_BOUNDED)
         assert proc.returncode in (0, 2) and 'Traceback' not in proc.stderr, proc.stderr
         if proc.returncode == 2:
             assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr

@@ -22,6 +22,7 @@ import json
 import time
 from functools import partial
 
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -64,7 +65,10 @@ class Evaluator(Node):
             from .recording import RunRecorder
             self.recorder = RunRecorder(bag_path, self.scenario, {**run_info, 'steps': self.steps, 'warmup': self.warmup})
         self.meter = BandwidthMeter()
-        self.counts = {}
+        # Every measured step's k-counts, which the launcher's summary is computed from: one int32 row a step (24
+        # bytes with 5 sensors) where a dict of numpy rows took 277, so that a long run's evaluator barely grows.
+        self.counts = np.zeros((self.steps, self.n + 1), dtype=np.int32)
+        self.counted = np.zeros(self.steps, dtype=bool)
         self.events = []
         self.dropped = auth.DropCounter(self.get_logger())
         self.heard = {}              # (topic, sender) -> the last step taken from it
@@ -220,8 +224,9 @@ class Evaluator(Node):
         if self.histogram_pub is not None:
             self.histogram_pub.publish(self.key.seal(data, topics.HISTOGRAM, auth.EVALUATOR, at=auth.FIRST_LABEL_AT))
         self.record(topics.HISTOGRAM, data, step)
-        if step >= self.warmup:
-            self.counts[step] = counts
+        if self.warmup <= step < self.warmup + self.steps:
+            self.counts[step - self.warmup] = counts
+            self.counted[step - self.warmup] = True
         if step == self.warmup + self.steps - 1 and self.over_since is None:
             self.over_since = time.monotonic()
             self.finish_when_drained()
@@ -272,7 +277,7 @@ class Evaluator(Node):
         last = self.warmup + self.steps - 1
         live = set(range(self.n)) - self.dead()
         kinds = ('cmd', 'peer') if self.shares else ('cmd',)
-        drained = last in self.counts and all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
+        drained = self.counted[-1] and all(self.last_heard.get((kind, i), -1) >= last for kind in kinds for i in live)
         if (drained and self.end is not None) or time.monotonic() - self.over_since > self.drain_timeout:
             self.finish()
 
@@ -340,10 +345,10 @@ class Evaluator(Node):
         return rows
 
     def finish(self):
-        measured = [self.counts[s] for s in sorted(self.counts)]
-        complete = len(measured) == self.steps
+        measured = self.counts[self.counted]
+        complete = bool(self.counted.all())
         summary = {
-            'counts': [c.tolist() for c in measured],
+            'counts': measured.tolist(),
             'complete': complete,
             'missing': self.missing(complete),
             'events': self.events,
