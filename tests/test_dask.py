@@ -189,21 +189,32 @@ def test_the_default_local_cluster_writes_the_same_bytes(reference, tmp_path):
         assert (out / name).read_bytes() == (reference / name).read_bytes(), name
 
 
-def test_an_interrupted_sweep_resumes_without_recomputing_a_run(reference, tmp_path):
-    out = tmp_path / 'resume'
-    proc = subprocess.Popen(mtd_command(out, '--jobs', '2'), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+def ctrl_c_once(proc, ready, what, still_early):
+    """Once `ready()`, Ctrl-C the whole process group of `proc` (an `mtd experiments`); the children it had then.
+
+    `still_early()` is True, or why the moment has passed. The sweep must end with exit 130 and one line.
+    """
     try:
-        wait_for(lambda: len(lines(out)) >= 2 or proc.poll() is not None, 120, 'two runs')
+        wait_for(lambda: ready() or proc.poll() is not None, 120, what)
         children = psutil.Process(proc.pid).children(recursive=True)
-        assert proc.poll() is None and len(lines(out)) < RUNS, 'the sweep ended before it could be interrupted'
-        os.killpg(proc.pid, signal.SIGINT)                      # Ctrl-C: the whole process group
+        early = still_early()
+        assert proc.poll() is None and early is True, early
+        os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             stop(proc)
     assert proc.returncode == 130, stderr
     assert stderr.rstrip().endswith('mtd experiments: interrupted') and 'Traceback' not in stderr, stderr
+    return children
+
+
+def test_an_interrupted_sweep_resumes_without_recomputing_a_run(reference, tmp_path):
+    out = tmp_path / 'resume'
+    proc = subprocess.Popen(mtd_command(out, '--jobs', '2'), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    children = ctrl_c_once(proc, lambda: len(lines(out)) >= 2, 'two runs',
+                           lambda: len(lines(out)) < RUNS or 'the sweep ended before it could be interrupted')
     _, alive = psutil.wait_procs(children, timeout=15)           # the workers and the resource tracker go too
     assert len(children) >= 2 and not alive, alive
     first = lines(out)
@@ -223,20 +234,11 @@ def test_a_ctrl_c_while_the_cluster_starts_is_one_line_and_leaves_no_process(tmp
     """Hit while the workers' forkserver imports Dask: it, a worker and Dask's exit hook each printed a traceback."""
     proc = subprocess.Popen(mtd_command(tmp_path / 'early', '--jobs', '2'), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        def forkserver():
-            return [c for c in psutil.Process(proc.pid).children(recursive=True)
-                    if 'multiprocessing.forkserver' in ' '.join(c.cmdline())]
-        wait_for(lambda: forkserver() or proc.poll() is not None, 120, 'forkserver')
-        children = psutil.Process(proc.pid).children(recursive=True)
-        assert proc.poll() is None and not lines(tmp_path / 'early'), 'the cluster had started before the Ctrl-C'
-        os.killpg(proc.pid, signal.SIGINT)
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            stop(proc)
-    assert proc.returncode == 130, stderr
-    assert stderr.rstrip().endswith('mtd experiments: interrupted') and 'Traceback' not in stderr, stderr
+    def forkserver():
+        return [c for c in psutil.Process(proc.pid).children(recursive=True)
+                if 'multiprocessing.forkserver' in ' '.join(c.cmdline())]
+    children = ctrl_c_once(proc, forkserver, 'forkserver',
+                           lambda: not lines(tmp_path / 'early') or 'the cluster had started before the Ctrl-C')
     _, alive = psutil.wait_procs(children, timeout=15)
     assert not alive, alive
 

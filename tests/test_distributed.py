@@ -16,8 +16,6 @@ import pytest
 
 from mtd_bringup.launch import launch_run
 from mtd_bringup.processes import (
-    PORT_BASE,
-    PORT_DOMAIN_GAIN,
     SHM,
     isolated_env,
     mapped_shm,
@@ -256,21 +254,6 @@ def _files_of_ports(ports):
     ports = list(ports)
     return sorted(name for name in os.listdir(SHM) if any(name in (f'fastrtps_port{p}', f'fastrtps_port{p}_el',
                                                                       f'sem.fastrtps_port{p}_mutex') for p in ports))
-
-
-def test_a_whole_run_removes_a_dead_port_of_its_domain_it_ends_with(domain):
-    """Fast DDS left a lock-less port of a whole run's domain once in the 200 launches of a loaded soak: every launch's
-    end sweeps its domain's range, not only one in which a node was killed."""
-    dead = SHM / f'fastrtps_port{PORT_BASE + PORT_DOMAIN_GAIN * domain + 200}'    # no participant's number
-    dead.write_bytes(b'')
-    try:
-        proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', 'launch', '--algorithm', 'random', '--steps',
-                               '20', '--warmup', '5', '--no-bag', '--domain-id', str(domain)], capture_output=True,
-                              text=True, timeout=300)
-        assert proc.returncode == 0, proc.stderr
-        assert not dead.exists()
-    finally:
-        dead.unlink(missing_ok=True)
 
 
 def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_live_ones_kept(domain):

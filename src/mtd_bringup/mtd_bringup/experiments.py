@@ -205,7 +205,13 @@ def dask_client(scheduler=None, jobs=None):
                                silence_logs=logging.ERROR, preload=['mtd_bringup.dask_worker'])
         with cluster, Client(cluster, set_as_default=False) as client:
             release()
-            yield client
+            try:
+                yield client
+            except BaseException:
+                # Interrupted, the cluster closes under the client's pending gathers, and Tornado logged each with
+                # a traceback after the one line the user is owed.
+                logging.getLogger('tornado.application').setLevel(logging.CRITICAL)
+                raise
 
 
 def start_forkserver_deaf_to_ctrl_c():

@@ -237,10 +237,10 @@ class ProcessGroup:
         for proc in self.children.values():
             _signal_group(proc, signal.SIGKILL)
         # A child killed by a signal (by us, by a test, by the OOM killer) leaves its Fast DDS
-        # shared-memory ports behind, and later participants on them lose samples. A whole run left one
-        # port of its domain in 200 launches under load (2026-12-20 soak): one sweep, without waiting.
-        killed = self.killed_any or any(p.returncode is not None and p.returncode < 0 for p in self.children.values())
-        clean_shared_memory(self.env, settle=5.0 if killed else 0.0)
+        # shared-memory ports behind, and later participants on them lose samples. Not after a whole run:
+        # the sweep reads the whole of /dev/shm, and a participant of another run may be making a port.
+        if self.killed_any or any(p.returncode is not None and p.returncode < 0 for p in self.children.values()):
+            clean_shared_memory(self.env)
 
 
 def _signal_group(proc, sig):
