@@ -66,7 +66,7 @@ class Evaluator(Node):
             self.recorder = RunRecorder(bag_path, self.scenario, {**run_info, 'steps': self.steps, 'warmup': self.warmup})
         self.meter = BandwidthMeter()
         # Every measured step's k-counts, which the launcher's summary is computed from: one int32 row a step (24
-        # bytes with 5 sensors) where a dict of numpy rows took 277, so that a long run's evaluator barely grows.
+        # bytes with 5 sensors), not a dict of numpy rows, so that a long run's evaluator barely grows.
         self.counts = np.zeros((self.steps, self.n + 1), dtype=np.int32)
         self.counted = np.zeros(self.steps, dtype=bool)
         self.events = []
