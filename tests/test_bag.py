@@ -1,12 +1,14 @@
 """Tests for mtd_interfaces.bag on real files: two independent readers, truncation, kill -9."""
 
 import array
+import gc
 import json
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -406,6 +408,35 @@ def test_sigkill_keeps_everything_up_to_last_flush(tmp_path):
     clocks = [(m.msg.clock.sec, m.msg.clock.nanosec) for m in messages if m.topic == '/clock']
     assert clocks == [(s, n) for s in range(3) for n in range(10)]
     assert bag.read_metadata(path)['mtd'] == {'seed': '9'}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['killed.mcap', 'writer.py']
+
+
+def test_a_writer_holds_no_memory_per_chunk_and_indexes_every_chunk(tmp_path):
+    """A recorder flushes every few steps for the whole run: its chunk index must not live in memory."""
+    path = tmp_path / 'long.mcap'
+    channels = [f'/sensor_{i}/observation' for i in range(12)]
+    grown = {}
+    with bag.BagWriter(path) as writer:
+        for topic in channels:
+            writer.add_topic(topic, 'std_msgs/msg/UInt32MultiArray', RELIABLE)
+        for chunk in range(1500):
+            if chunk in (500, 1500 - 1):
+                gc.collect()
+                grown[chunk] = tracemalloc.get_traced_memory()[0]
+            if chunk == 100:
+                tracemalloc.start()
+            for topic in channels:
+                writer.write(topic, UInt32MultiArray(data=[chunk]), chunk)
+            writer.flush()
+        tracemalloc.stop()
+    per_chunk = (grown[1499] - grown[500]) / 999
+    assert per_chunk < 100, f'{per_chunk:.0f} bytes a chunk'
+    with open(path, 'rb') as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert len(summary.chunk_indexes) == summary.statistics.chunk_count >= 1500
+        times = [message.log_time for _, _, message in reader.iter_messages(topics=[channels[7]])]
+    assert times == list(range(1500))
 
 
 def test_serialized_and_raw_roundtrip(tmp_path):

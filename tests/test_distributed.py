@@ -16,6 +16,8 @@ import pytest
 
 from mtd_bringup.launch import launch_run
 from mtd_bringup.processes import (
+    PORT_BASE,
+    PORT_DOMAIN_GAIN,
     SHM,
     isolated_env,
     mapped_shm,
@@ -256,10 +258,37 @@ def _files_of_ports(ports):
                                                                       f'sem.fastrtps_port{p}_mutex') for p in ports))
 
 
+HOLD_OPEN = 'import sys, time; f = open(sys.argv[1], "rb"); print("held", flush=True); time.sleep(600)'
+
+
+def test_a_whole_run_removes_only_the_unused_lock_less_ports_of_its_domain(domain):
+    """Fast DDS left a lock-less port of a whole run's domain once in the 200 launches of a loaded soak. A whole run's
+    end removes such a port, but none that a live process holds and none outside its domain's range."""
+    low = PORT_BASE + PORT_DOMAIN_GAIN * domain
+    dead, held, foreign = (SHM / f'fastrtps_port{port}' for port in (low + 200, low + 201, low - 1))    # no participant's
+    for path in (dead, held, foreign):
+        path.write_bytes(b'')
+    holder = subprocess.Popen([sys.executable, '-c', HOLD_OPEN, str(held)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == 'held'
+        proc = subprocess.run([sys.executable, '-m', 'mtd_bringup.cli', 'launch', '--algorithm', 'random', '--steps',
+                               '20', '--warmup', '5', '--no-bag', '--domain-id', str(domain)], capture_output=True,
+                              text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        assert (dead.exists(), held.exists(), foreign.exists()) == (False, True, True)
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()
+        for path in (dead, held, foreign):
+            path.unlink(missing_ok=True)
+
+
 def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_live_ones_kept(domain):
     """kill -9 of one of three participants: its segment, its ports and the ports of one that then closed are dead
     and removed, though the third still maps them; its own (lock file held) are kept, and go once it closes too."""
     env = isolated_env(domain)
+    low = PORT_BASE + PORT_DOMAIN_GAIN * domain
     procs = [subprocess.Popen([sys.executable, '-c', PARTICIPANT], env=env, start_new_session=True,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(3)]
     try:
@@ -282,6 +311,12 @@ def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_li
         os.killpg(procs[1].pid, signal.SIGINT)
         procs[1].wait(60)
         assert _files_of_ports(killed | closed), 'Fast DDS removed them itself: nothing to check'
+        # The live one lets go of the closed one's ports once it hears it leave (seconds under load); until then a
+        # lock-less port from 7000 that it maps may be a sender's, opened before its listener, and must be kept.
+        machine_ports = {f'fastrtps_port{p}' for p in closed if not low <= p < low + PORT_DOMAIN_GAIN}
+        deadline = time.monotonic() + 60
+        while machine_ports & mapped_shm([procs[2].pid]) and time.monotonic() < deadline:
+            time.sleep(0.5)
         remove_dead_shm(domain)
         # a port numbered from 7000 is the machine's: another participant may have taken a dead one already
         assert _files_of_ports(p for p in killed | closed if not shm_in_use(f'port{p}')) == []

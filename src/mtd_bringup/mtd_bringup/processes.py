@@ -236,11 +236,13 @@ class ProcessGroup:
                 self.killed_any = True
         for proc in self.children.values():
             _signal_group(proc, signal.SIGKILL)
+        ended = time.time()
         # A child killed by a signal (by us, by a test, by the OOM killer) leaves its Fast DDS
-        # shared-memory ports behind, and later participants on them lose samples. Not after a whole run:
-        # the sweep reads the whole of /dev/shm, and a participant of another run may be making a port.
+        # shared-memory ports behind, and later participants on them lose samples.
         if self.killed_any or any(p.returncode is not None and p.returncode < 0 for p in self.children.values()):
             clean_shared_memory(self.env)
+        elif self.env.get('ROS_DOMAIN_ID', '').isdigit():
+            remove_unused_domain_ports(int(self.env['ROS_DOMAIN_ID']), ended)
 
 
 def _signal_group(proc, sig):
@@ -311,6 +313,48 @@ def remove_dead_shm(domain_id=None):
             with contextlib.suppress(OSError):
                 (SHM / name).unlink()
     return kept
+
+
+def remove_unused_domain_ports(domain_id, ended, settle=0.1):
+    """After a whole run: remove the lock-less ports of its domain's range that no live process uses.
+
+    Fast DDS removes a port when the last process that opened it closes it, yet one whole run in the
+    200 launches of a loaded soak (2026-12-20) left one of its domain's. Unlike `remove_dead_shm`, this
+    touches no lock file, no port outside the domain's range, none that a live process maps or holds
+    open and none whose inode changed after the run `ended` (a `time.time()`; `settle` covers the
+    kernel's coarse file clock), so another participant making its ports, in any domain, is never in
+    its way. Returns the ports removed.
+    """
+    low = PORT_BASE + PORT_DOMAIN_GAIN * domain_id
+    try:
+        names = os.listdir(SHM)
+    except OSError:
+        return []
+    objects = {}
+    for name in names:
+        match = _SHM_FILE.fullmatch(name)
+        if match and match.group(1).startswith('port') and low <= int(match.group(1)[4:]) < low + PORT_DOMAIN_GAIN:
+            objects.setdefault(match.group(1), []).append(name)
+    unused = {key: files for key, files in objects.items() if not any(n.endswith(('_el', '_sl')) for n in files)}
+    if not unused:
+        return []
+    held = mapped_shm()
+    removed = []
+    for key, files in sorted(unused.items()):
+        if any(name in held or _changed_since(name, ended - settle) for name in files):
+            continue
+        for name in files:
+            with contextlib.suppress(OSError):
+                (SHM / name).unlink()
+        removed.append(key)
+    return removed
+
+
+def _changed_since(name, since):
+    try:
+        return (SHM / name).stat().st_ctime >= since
+    except OSError:
+        return True
 
 
 def shm_in_use(key):

@@ -22,10 +22,11 @@ import os
 import re
 import struct
 import sys
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
-from mcap.data_stream import ReadDataStream
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
@@ -229,6 +230,52 @@ def _check_metadata(name, data):
     return dict(sorted(data.items()))
 
 
+class _SpilledChunkIndexes:
+    """The summary's chunk index, kept as serialized records in an unnamed file.
+
+    mcap's Writer holds one ChunkIndex object (with a dict of every channel's
+    message-index offset) per chunk until `finish()`, about 1.3 kB a chunk: a
+    recorder that closes a chunk every 5 steps grew by some 250 bytes a step
+    for the whole run. Serialized to disk they take no memory until `finish()`
+    copies them into the summary. The file has no name, so a killed writer
+    leaves nothing behind.
+    """
+
+    def __init__(self, directory):
+        self._file = tempfile.TemporaryFile(dir=directory)
+        self._count = 0
+
+    def append(self, chunk_index):
+        builder = RecordBuilder()
+        chunk_index.write(builder)
+        self._file.write(builder.end())
+        self._count += 1
+
+    def __len__(self):
+        return self._count
+
+    def __iter__(self):
+        """One item that writes every record: `finish()` calls `write` on each item."""
+        return iter([self] if self._count else [])
+
+    def write(self, builder):
+        self._file.seek(0)
+        builder.write(self._file.read())
+
+    def close(self):
+        self._file.close()
+
+
+def _spill_chunk_indexes(writer, directory):
+    """Swap the Writer's in-memory chunk index list (mcap 1.6's `__chunk_indices`) for a spilled one."""
+    name = '_Writer__chunk_indices'
+    if getattr(writer, name, None) != []:
+        raise RuntimeError(f'mcap {_MCAP_LIBRARY}: its Writer has no empty {name}; this bag writer needs mcap 1.6')
+    spilled = _SpilledChunkIndexes(directory)
+    setattr(writer, name, spilled)
+    return spilled
+
+
 class BagWriter:
     """Records ROS 2 messages into one MCAP file that rosbag2 can play.
 
@@ -251,9 +298,11 @@ class BagWriter:
         self._sequences = {}
         self._closed = False
         self._file = open(self.path, 'wb')
+        self._chunk_indexes = None
         try:
             self._writer = Writer(
                 self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+            self._chunk_indexes = _spill_chunk_indexes(self._writer, self.path.parent)
             self._writer.start(profile=PROFILE, library=_LIBRARY)
             self._writer.add_metadata(
                 'rosbag2', {'serialized_metadata': _rosbag2_serialized_metadata(self.path.name)})
@@ -262,6 +311,8 @@ class BagWriter:
             self.flush()
         except BaseException:
             self._file.close()
+            if self._chunk_indexes is not None:
+                self._chunk_indexes.close()
             raise
 
     def __enter__(self):
@@ -344,6 +395,7 @@ class BagWriter:
             self._writer.finish()
         finally:
             self._file.close()
+            self._chunk_indexes.close()
 
 
 # --- reader ------------------------------------------------------------------
