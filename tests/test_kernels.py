@@ -9,6 +9,8 @@ bytes: -0.0 and 0.0 differ.
 
 import dataclasses
 import fractions
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -21,6 +23,7 @@ from mtd_core.algorithms import REGISTRY, WorldInfo, parker, parker_kernels, sj_
 from mtd_core.algorithms.base import Observation
 from mtd_core.encoding import Encoding
 from mtd_core.engine import observation, transmit, warm_up
+from mtd_core.jit import interpreted
 from mtd_core.packets import PeerMessage
 from mtd_core.scenario import load_scenario
 from mtd_core.world import World
@@ -187,6 +190,42 @@ def test_segments_cross_of_touching_collinear_and_zero_length_segments():
                             [True, False]]
     assert geometry.segments_cross(np.zeros((0, 2)), np.zeros((0, 2)), seg).shape == (0, 2)
     assert geometry.segments_cross(p, q, []).shape == (6, 0)
+
+
+@hsettings(max_examples=EXAMPLES)
+@given(st.data(), SEGMENTS)
+def test_the_interpreted_crossing_test_equals_the_compiled_one(data, segments):
+    """A scenario's random layout runs `crosses` without numba: its Python code must give the kernel's answers."""
+    p, q = pairs(data.draw)
+    crosses = interpreted(geometry_kernels.crosses)
+    with np.errstate(all='ignore'):
+        got = [[crosses(*a, *b, *seg) for seg in segments.tolist()] for a, b in zip(p.tolist(), q.tolist())]
+    assert same(np.array(got, dtype=bool).reshape(len(p), len(segments)), geometry.segments_cross(p, q, segments))
+
+
+def test_a_kernel_that_calls_an_intrinsic_cannot_be_interpreted():
+    with pytest.raises(TypeError, match='intrinsic fma'):
+        interpreted(geometry_kernels.dot)
+
+
+NO_NUMBA = '''
+import sys
+from mtd_core.scenario import load_scenario, scenario_names
+for name in scenario_names():
+    load_scenario(name)
+import mtd_bringup.cli, mtd_evaluator.evaluator_node, mtd_sensor_agent.agent_node, mtd_world.world_node
+assert 'numba' not in sys.modules, 'numba loaded before any kernel ran'
+from mtd_core import geometry
+import numpy as np
+print(geometry.segments_cross(np.zeros((1, 2)), np.ones((1, 2)), [[0.0, 1.0, 1.0, 0.0]]).tolist(), 'numba' in sys.modules)
+'''
+
+
+def test_numba_loads_at_the_first_kernel_call_not_with_the_modules_or_the_scenarios():
+    """Importing numba costs about 0.5 s of CPU in each process that a run starts, and most never run a kernel."""
+    proc = subprocess.run([sys.executable, '-c', NO_NUMBA], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ['[[True]]', 'True']
 
 
 @hsettings(max_examples=EXAMPLES)

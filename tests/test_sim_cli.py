@@ -108,14 +108,14 @@ def test_a_one_run_grid_makes_no_claim_and_prints_no_nan(tmp_path):
 
 
 def test_a_ctrl_c_while_mtd_loads_its_modules_is_one_line_and_exit_130():
-    """The console script, hit once numba is loading (the imports take seconds on a busy host): no traceback."""
+    """The console script, hit once shapely's GEOS is loaded, amid mtd's imports (a second or more): no traceback."""
     proc = subprocess.Popen([str(Path(sys.executable).with_name('mtd')), 'sim', '--runs', '1'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     maps = Path(f'/proc/{proc.pid}/maps')
     deadline = time.monotonic() + 60
-    while 'llvmlite' not in maps.read_text() and proc.poll() is None and time.monotonic() < deadline:
+    while 'libgeos' not in maps.read_text() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert proc.poll() is None, 'mtd ended before it had loaded numba'
+    assert proc.poll() is None, 'mtd ended before it had loaded shapely'
     os.kill(proc.pid, signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr

@@ -9,18 +9,83 @@ start-up. No `fastmath`: each kernel does the IEEE operations of the numpy
 code it replaces, in an order stated where it differs (a sum over a loop
 instead of numpy's pairwise sum or a matrix product).
 `error_model='numpy'` gives numpy's inf and nan on a division by zero.
+
+numba is imported at the first call of any kernel, not with the modules
+that define them: importing it costs about 0.5 s of CPU, and most of a
+run's processes (the evaluator, the launcher, a random or stationary agent,
+a command that refuses its arguments) never call one. At that first call
+every kernel defined so far becomes its numba dispatcher, in place in each
+module that holds it, so that a kernel compiled later finds its callees as
+numba objects, as it would with an eager `numba.njit`. Work done once at
+start-up in every process (a scenario's random layout) runs a kernel's own
+Python code instead (`interpreted`), so it needs no numba.
 """
 
-import numba
-import numba.extending
+import functools
+import sys
+import types
+
+_PENDING = []
+'''Every kernel and intrinsic defined before numba was loaded, in definition order.'''
+_loaded = False
+
+
+class _Deferred:
+    """A kernel (or an intrinsic) until numba is loaded; afterwards it only forwards to what it became."""
+
+    def __init__(self, function, make):
+        functools.update_wrapper(self, function)
+        self.make = make
+        self.compiled = None
+        _PENDING.append(self)
+
+    def __call__(self, *args, **kwargs):
+        if self.compiled is None:
+            _load_numba()
+        return self.compiled(*args, **kwargs)
+
+    def __repr__(self):
+        return f'<kernel {self.__module__}.{self.__qualname__}>'
+
+
+class _Intrinsic(_Deferred):
+    """An LLVM intrinsic: it has no Python code to interpret."""
+
+
+def _load_numba():
+    """Import numba, make every pending kernel, and put each in place of its stand-in in the modules holding it."""
+    global _loaded
+    if _loaded:
+        return
+    import numba
+    import numba.extending
+    _loaded = True
+    for deferred in _PENDING:
+        deferred.compiled = deferred.make(numba)
+        if isinstance(deferred, _Intrinsic):
+            _INTRINSICS.append(deferred.compiled)
+    made = {id(deferred): deferred.compiled for deferred in _PENDING}
+    holders = {deferred.__module__ for deferred in _PENDING}
+    for name, module in list(sys.modules.items()):
+        if module is None or not (name in holders or name == 'mtd_core' or name.startswith('mtd_core.')):
+            continue
+        namespace = vars(module)
+        for key, value in list(namespace.items()):
+            if isinstance(value, _Deferred):
+                namespace[key] = made[id(value)]
+    _PENDING.clear()
 
 
 def njit(function):
     """`function` compiled, cached on disk, callable without the GIL."""
-    return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
+    def make(numba):
+        return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
+    if _loaded:
+        import numba
+        return make(numba)
+    return _Deferred(function, make)
 
 
-@numba.extending.intrinsic
 def fma(typingctx, a, b, c):
     """a * b + c rounded once (LLVM's fma), for kernels that must equal numpy code that fuses.
 
@@ -28,8 +93,37 @@ def fma(typingctx, a, b, c):
     FMA computes `0.0 + fma(a1, b1, fma(a0, b0, 0.0))`; `geometry_kernels.dot`
     writes that out so the kernels give its numbers on every host.
     """
+    import numba
     sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
 
     def codegen(context, builder, signature, args):
         return builder.fma(*args)
     return sig, codegen
+
+
+fma = _Intrinsic(fma, lambda numba, typing=fma: numba.extending.intrinsic(typing))
+_INTRINSICS = [fma]
+
+_INTERPRETED = {}
+
+
+def interpreted(kernel):
+    """The kernel's own Python code, whose callees are interpreted too: the kernel's numbers without numba.
+
+    For work done once in every process, such as placing a scenario's random
+    obstacles, where importing numba would cost more than the loop.
+    """
+    function = getattr(kernel, 'py_func', None) or kernel.__wrapped__
+    twin = _INTERPRETED.get(function)
+    if twin is None:
+        namespace = dict(function.__globals__)
+        twin = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
+                                  function.__closure__)
+        _INTERPRETED[function] = twin
+        for name in function.__code__.co_names:
+            value = namespace.get(name)
+            if any(value is intrinsic for intrinsic in _INTRINSICS):
+                raise TypeError(f'{kernel!r} calls the intrinsic {name}, which has no Python code')
+            if isinstance(value, _Deferred) or (callable(value) and hasattr(value, 'py_func')):
+                namespace[name] = interpreted(value)
+    return twin

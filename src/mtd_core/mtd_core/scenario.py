@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from . import geometry
+from . import geometry, geometry_kernels
 from .algorithms import ParameterError, check_algorithm_params
 from .checks import MAX_SEED, MAX_SENSORS, MAX_WARMUP, number_problem, short, steps_problem
+from .jit import interpreted
 
 SCENARIO_DIR = Path(__file__).parent / 'scenarios'
 WALLS = ('top', 'left', 'bottom', 'right')
@@ -496,7 +497,9 @@ def random_obstacles(count, seed, area, min_length, max_length, clearance, senso
 
 
 def _segment_gap(seg, others):
-    if geometry.segments_cross(seg[None, 0:2], seg[None, 2:4], others).any():
+    crosses = interpreted(geometry_kernels.crosses)     # every process places the layout: no numba for it
+    px, py, qx, qy = seg.tolist()
+    if any(crosses(px, py, qx, qy, *other) for other in others.tolist()):
         return 0.0
     ends = np.vstack([others[:, 0:2], others[:, 2:4]])
     d1 = geometry.point_segment_distance(seg.reshape(2, 2), others).min()
