@@ -123,6 +123,8 @@ BENCHMARKS = [
     Benchmark('cost', 'cost_growth.py', 'steps/s, memory and bytes a step against sensors and targets',
               'distributed / in-process', [['--sensors', '5', '--lambda-x', '1', '--steps', '20', '--inprocess-steps',
                                             '50', '--k1-max', '0', '--out', '{out}']], out=['--out', '{out}']),
+    Benchmark('startup', 'startup_speed.py', "a short launch's start-up, this tree against another checkout",
+              'CPU after / before', [['--before', str(ROOT), '--pairs', '1', '--algorithms', 'random', '--steps', '2']]),
     Benchmark('memory', 'agent_memory.py', "every process's resident memory over a whole launch, K = 1 and K = 5",
               '/ 250 MB', [['--steps', '20', '--warmup', '20', '--k', '5']]),
     Benchmark('bag', 'bag_speed.py', '`mtd report` and `mtd replay --fast` against `mtd sim` on one bag',

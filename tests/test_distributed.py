@@ -1,5 +1,6 @@
 """The distributed system over real DDS, with real processes: equivalence, faults, stops, isolation."""
 
+import contextlib
 import json
 import os
 import re
@@ -67,6 +68,33 @@ def test_sj_without_packets_runs_distributed_as_in_process(tmp_path):
     assert summary['complete'] and summary['dead'] == [], summary['events']
     assert not summary.get('short'), summary.get('short')          # no agent waited out a peer's message
     np.testing.assert_array_equal(np.array(summary['counts']), _sim_counts(scenario, 'unknown', 'sj', 3))
+
+
+@pytest.mark.parametrize('algorithm', ['random', 'parker'])
+def test_numba_is_loaded_only_by_the_nodes_that_run_kernels(algorithm):
+    """numba costs a process about 0.5 s of CPU: the world and a compiled algorithm's agents load it (an agent before
+    it says it is ready), the evaluator and a random agent never do."""
+    seen, stop = {}, threading.Event()
+
+    def watch(domain_id, procs):
+        def loop():
+            while not stop.is_set():
+                for name, proc in procs.children.items():
+                    with contextlib.suppress(OSError):
+                        if 'llvmlite' in Path(f'/proc/{proc.pid}/maps').read_text():
+                            seen[name] = True
+                        seen.setdefault(name, False)
+                time.sleep(0.1)
+        threading.Thread(target=loop, daemon=True).start()
+
+    try:
+        _, summary = _launch('standard', 'known', algorithm, 1, steps=40, on_start=watch)
+    finally:
+        stop.set()
+    assert summary['complete'] and summary['dead'] == [], summary['events']
+    agents = sorted(name for name in seen if name.startswith('agent'))
+    assert len(agents) == 5 and seen['world'] and not seen['evaluator'], seen
+    assert [seen[name] for name in agents] == [algorithm == 'parker'] * 5, seen
 
 
 def test_a_node_told_an_unknown_executor_is_one_line_and_exit_2(domain):

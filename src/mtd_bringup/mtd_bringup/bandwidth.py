@@ -101,7 +101,7 @@ def inprocess_run(scenario, case, algorithm, seed, run, steps):
             'mean_targets': float(result.counts.sum(axis=1).mean()), 'counts': result.counts}
 
 
-def distributed_run(scenario, case, algorithm, seed, run, steps, workdir, agent_timeout=2.0, timeout=None,
+def distributed_run(scenario, case, algorithm, seed, run, steps, workdir, agent_timeout=5.0, timeout=None,
                     on_start=None):
     """The same run through `launch_run`; traffic as the evaluator metered it."""
     from .launch import launch_run
@@ -185,7 +185,7 @@ def sweep(points, runs, steps, seed=1, case='known', jobs=1, progress=None, sche
             for p in points]
 
 
-def distributed_sweep(points, runs, steps, seed=1, case='known', agent_timeout=2.0, progress=None):
+def distributed_sweep(points, runs, steps, seed=1, case='known', agent_timeout=5.0, progress=None):
     rows = []
     with tempfile.TemporaryDirectory(prefix='mtd-bandwidth-') as tmp:
         for algorithm, sources, rate, sensors in points:

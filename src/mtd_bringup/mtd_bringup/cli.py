@@ -372,7 +372,7 @@ def _add_bandwidth_parser(sub):
                    help='run the in-process runs on the Dask cluster of this scheduler (docs/cluster.md)')
     p.add_argument('--distributed', action='store_true',
                    help="also run every point over DDS (mtd launch) and compare the evaluator's metered bytes")
-    p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=2.0,
+    p.add_argument('--agent-timeout', type=_float_type(0, strict=True, high=MAX_WAIT), default=5.0,
                    help='with --distributed: seconds the world waits for an agent')
     p.set_defaults(func=bw.main)
 

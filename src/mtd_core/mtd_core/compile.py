@@ -13,7 +13,7 @@ ceiling (`mtd experiments --ceiling`) in both cases.
 
 import time
 
-from . import engine, mobile_ceiling
+from . import engine, jit, mobile_ceiling
 from .env import MtdEnv
 from .scenario import CASES, load_scenario
 
@@ -22,6 +22,7 @@ ALGORITHMS = ('stationary', 'random', 'local', 'parker', 'sj', 'krishna')
 
 def main():
     start = time.perf_counter()
+    jit.load()
     scenario = load_scenario('obstacles8')
     for algorithm in ALGORITHMS:
         for case in CASES:

@@ -76,6 +76,14 @@ def _load_numba():
     _PENDING.clear()
 
 
+def load():
+    """Import numba, make every kernel and start numba's code generator now: for a node whose first kernel
+    call would be inside a timed step. The generator's start is most of a first call's cost (about 0.2 s of CPU
+    idle, several times that on a loaded host); each kernel's own first call then only loads it from the cache."""
+    _load_numba()
+    _identity(0.0)
+
+
 def njit(function):
     """`function` compiled, cached on disk, callable without the GIL."""
     def make(numba):
@@ -84,6 +92,11 @@ def njit(function):
         import numba
         return make(numba)
     return _Deferred(function, make)
+
+
+@njit
+def _identity(x):
+    return x
 
 
 def fma(typingctx, a, b, c):

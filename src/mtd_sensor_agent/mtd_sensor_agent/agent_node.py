@@ -34,6 +34,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
+from mtd_core import jit
 from mtd_core.algorithms import REGISTRY, AlgorithmError, WorldInfo, algorithm_params, make_algorithm
 from mtd_core.algorithms.base import Observation
 from mtd_core.engine import agent_rng
@@ -111,6 +112,8 @@ class SensorAgent(Node):
         self.algorithm = make_algorithm(self.algorithm_name, self.sensor_id, info,
                                         algorithm_params(self.scenario, self.algorithm_name),
                                         agent_rng(self.seed, self.run, self.sensor_id))
+        if self.algorithm.compiled:
+            jit.load()      # before this agent says it is ready: its first step has the agent timeout to keep
         lockstep_pub = partial(self.create_publisher, qos_profile=topics.LOCKSTEP, event_callbacks=topics.QUIET_PUB)
         lockstep_sub = partial(self.create_subscription, qos_profile=topics.LOCKSTEP_IN,
                                event_callbacks=topics.QUIET_SUB, raw=True)

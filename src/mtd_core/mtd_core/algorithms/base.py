@@ -56,7 +56,9 @@ class Algorithm:
     the sensor puts in its PeerMessage ('position', 'plan', 'targets'); an
     empty `shares` means it sends nothing at all. `defaults` are the tunable
     parameters, overridable per scenario; `ranges` bounds any of them,
-    `{parameter: (low, high)}` inclusive, None for an open side.
+    `{parameter: (low, high)}` inclusive, None for an open side. `compiled`
+    says whether `decide` may call compiled kernels: an agent node then loads
+    numba before it joins a run, not in its first timed step.
     """
 
     name = ''
@@ -64,6 +66,7 @@ class Algorithm:
     shares = ()
     defaults = {}
     ranges = {}
+    compiled = True
 
     def __init__(self, sensor_id, info, params, rng):
         self.sensor_id = sensor_id

@@ -12,6 +12,7 @@ from .base import Algorithm, was_blocked
 
 class RandomWalk(Algorithm):
     name = 'random'
+    compiled = False
     defaults = {'turn_probability': 0.05}
 
     def __init__(self, sensor_id, info, params, rng):

@@ -7,6 +7,7 @@ from .base import Algorithm
 
 class Stationary(Algorithm):
     name = 'stationary'
+    compiled = False
 
     def decide(self, obs):
         return np.zeros(2)
