@@ -225,5 +225,6 @@ def test_the_interface_check_names_what_is_wrong():
     for change, words in [({'cooperation': 'telepathic'}, 'cooperation must be one of'),
                           ({'shares': ('thoughts',)}, 'shares must be a tuple of position, plan, targets'),
                           ({'defaults': {'gain': 'high'}}, 'defaults must map names'),
-                          ({'ranges': {'speed': (0, 1)}}, 'ranges must map parameters of defaults')]:
+                          ({'ranges': {'speed': (0, 1)}}, 'ranges must map parameters of defaults'),
+                          ({'compiled': 'yes'}, "compiled must be True or False, got 'yes'")]:
         assert words in plugins.interface_problem('fine', type('Bad', (Fine,), change))

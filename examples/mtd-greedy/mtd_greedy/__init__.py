@@ -16,6 +16,7 @@ class GreedyFollower(Algorithm):
     shares = ()                     # it sends its peers nothing
     defaults = {'turn_probability': 0.05, 'stand_off': 0.0}
     ranges = {'turn_probability': (0.0, 1.0), 'stand_off': (0.0, 100.0)}
+    compiled = False                # it runs no numba kernel: its agents need not load numba
 
     def __init__(self, sensor_id, info, params, rng):
         super().__init__(sensor_id, info, params, rng)

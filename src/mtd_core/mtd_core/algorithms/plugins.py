@@ -67,6 +67,8 @@ def interface_problem(name, cls):
     if not isinstance(ranges, dict) or set(ranges) - set(cls.defaults) or not all(
             isinstance(r, tuple) and len(r) == 2 for r in ranges.values()):
         return 'ranges must map parameters of defaults to (low, high) pairs'
+    if not isinstance(cls.compiled, bool):
+        return f'compiled must be True or False, got {cls.compiled!r:.40}'
     return None
 
 
