@@ -3,10 +3,11 @@
     git worktree add --detach ../before REV        # and its colcon build: see trees.py
     .venv/bin/python -m benchmarks startup --before ../before --pairs 4 --algorithms random krishna
 
-Each run is `mtd launch --algorithm A --steps 5 --warmup 0 --no-bag` (standard scenario, seed 1, one
-agent a process: a world, an evaluator and 5 agents) in a process of its own with one tree's sources
-on its path. Five steps make the run almost all start-up and wind-down: interpreters, imports, a
-Fast DDS participant and the kernels' cache in every node. Its figures are the whole command's,
+Each run is `mtd launch --algorithm A --steps 5 --no-bag` (standard scenario, seed 1, one agent a
+process: a world, an evaluator and 5 agents) in a process of its own with one tree's sources on its
+path. Five lockstep steps (after the world's warm-up, which it steps alone before the agents join)
+make the run almost all start-up and wind-down: interpreters, imports, a Fast DDS participant and the
+kernels' cache in every node. Its figures are the whole command's,
 from `os.wait4`: wall seconds, the CPU seconds of the launcher and every node it reaped, and the
 largest peak resident memory of any of them. One run of each tree and algorithm comes first,
 uncounted, so that each tree's kernels are in its cache; then the trees take turns, before then after.
@@ -27,7 +28,7 @@ def one_launch(tree, algorithm, steps):
     """(wall s, CPU s, peak MiB) of one launch with `tree`'s sources."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(Path(tree) / 'src' / p) for p in PACKAGES))
     command = [sys.executable, '-m', 'mtd_bringup.cli', 'launch', '--algorithm', algorithm, '--steps', str(steps),
-               '--warmup', '0', '--no-bag']
+               '--no-bag']
     start = time.monotonic()
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     err = proc.stderr.read()

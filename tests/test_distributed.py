@@ -312,6 +312,18 @@ def test_a_whole_run_removes_only_the_unused_lock_less_ports_of_its_domain(domai
             path.unlink(missing_ok=True)
 
 
+def _taken_by_another(port, low, ours):
+    """A port numbered from 7000 is the machine's: a participant of another run (make test's other workers) may have
+    taken a dead one over already, locked (its lock file held) or still opening it (mapped, its lock file not yet
+    made), and the sweep rightly keeps it. A port of the test's own domain is never another's."""
+    if low <= port < low + PORT_DOMAIN_GAIN:
+        return False
+    if shm_in_use(f'port{port}'):
+        return True
+    others = [pid for pid in os.listdir('/proc') if pid.isdigit() and int(pid) not in (ours.pid, os.getpid())]
+    return f'fastrtps_port{port}' in mapped_shm(others)
+
+
 def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_live_ones_kept(domain):
     """kill -9 of one of three participants: its segment, its ports and the ports of one that then closed are dead
     and removed, though the third still maps them; its own (lock file held) are kept, and go once it closes too."""
@@ -346,15 +358,14 @@ def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_li
         while machine_ports & mapped_shm([procs[2].pid]) and time.monotonic() < deadline:
             time.sleep(0.5)
         remove_dead_shm(domain)
-        # a port numbered from 7000 is the machine's: another participant may have taken a dead one already
-        assert _files_of_ports(p for p in killed | closed if not shm_in_use(f'port{p}')) == []
+        assert _files_of_ports(p for p in killed | closed if not _taken_by_another(p, low, procs[2])) == []
         assert not any((SHM / name).exists() for name in segments)
         port_files = [('fastrtps_port', ''), ('fastrtps_port', '_el'), ('sem.fastrtps_port', '_mutex')]
         assert _files_of_ports(live) == sorted(f'{pre}{p}{post}' for p in live for pre, post in port_files)
         os.killpg(procs[2].pid, signal.SIGINT)
         procs[2].wait(60)
         remove_dead_shm(domain)
-        assert _files_of_ports(p for p in live if not shm_in_use(f'port{p}')) == []
+        assert _files_of_ports(p for p in live if not _taken_by_another(p, low, procs[2])) == []
     finally:
         for proc in procs:
             if proc.poll() is None:
