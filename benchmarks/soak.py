@@ -32,7 +32,8 @@ failed (exit 1 with one line), none exits 0, and its bag reads with
 `mtd report` (exit 0, or 2 with one line when no measured step was kept).
 
 Output (in --out): runs.csv (one row a run), long.csv (one row a sample),
-soak.png (RSS and steps/s over time), and the same tables on stdout.
+soak.png (RSS and steps/s over time), the same tables on stdout, and kept/run<N>/
+with the bag and every node's log of each run that did not hold.
 --quick: 2 short launches (parker, random), a 400-step long launch, 1 hog, in well under a minute.
 """
 
@@ -42,6 +43,7 @@ import csv
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -62,6 +64,8 @@ from mtd_core.scenario import load_scenario, with_overrides
 
 #: The scenario every launch runs: the bundled standard one, with the learned policy's weights (written by main).
 SCENARIO = 'standard'
+#: Where a run that did not hold leaves its bag and its nodes' logs (OUT/kept), set by main.
+KEPT = None
 POLICY_WEIGHTS = Path(__file__).resolve().parents[1] / 'examples' / 'learned-policy' / 'weights.npz'
 TOKEN_VAR = 'MTD_SOAK_TOKEN'
 FAULTS = ('kill-agent', 'stop-agent', 'kill-world', 'kill-evaluator')
@@ -377,14 +381,21 @@ def launch(spec, work, limit_s, fault=None, sampler=None):
     if fault or spec['kind'] == 'long':
         row['bag_report'] = report_bag(bag, Path(work) / f'report{spec["run"]}') if bag.exists() else 'no bag'
     row['held'] = held(row, fault)
-    for path in Path(work).glob(f'run{spec["run"]}*'):
-        if path.is_dir():
-            for f in path.iterdir():
-                f.unlink()
-            path.rmdir()
-        else:
-            path.unlink()
+    clear_run(work, spec['run'], KEPT if row['held'] == 'NO' else None)
     return row
+
+
+def clear_run(work, run, keep=None):
+    """Remove a run's bag and node logs from `work`; with `keep`, move them to keep/run<N>/ first, to be read."""
+    files = sorted(Path(work).glob(f'run{run}.*'))
+    if keep is not None and files:
+        target = Path(keep) / f'run{run}'
+        target.mkdir(parents=True, exist_ok=True)
+        for path in files:
+            shutil.move(str(path), str(target / path.name))
+        return
+    for path in files:
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
 
 
 def held(row, fault):
@@ -490,8 +501,9 @@ def write_csv(path, rows, fields):
 def soak(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    global SCENARIO
+    global SCENARIO, KEPT
     SCENARIO = soak_scenario(out)
+    KEPT = out / 'kept'
     algorithms = args.algorithms
     specs = plan(args.launches, args.steps, args.warmup, args.seeds, algorithms)
     faults = list(FAULTS) if args.faults else []

@@ -7,6 +7,7 @@ starved an agent of its join), and the in-process ones beside them.
 """
 
 import concurrent.futures
+import importlib.util
 import json
 import math
 import subprocess
@@ -23,7 +24,7 @@ from benchmarks.__main__ import BENCHMARKS  # noqa: E402
 
 NEEDS_ROOT = {'multihost'}
 #: The quick runs that start DDS processes (launches, ping-pongs, replays): one at a time.
-LAUNCHING = {'distributed', 'memory', 'cost', 'bag', 'foxglove', 'attack', 'multihost', 'soak'}
+LAUNCHING = {'distributed', 'memory', 'cost', 'bag', 'foxglove', 'attack', 'multihost', 'soak', 'startup'}
 
 
 def bench(*args, timeout=600):
@@ -85,3 +86,21 @@ def test_the_quick_run_of_each_benchmark_prints_its_table_and_ratio(name, quick_
     assert values and all(math.isfinite(v) and v >= 0 for v in values), result['ratio']
     assert json.loads((tmp_path / f'{name}.json').read_text()) == result
     assert result['ratio']['column'] in (tmp_path / f'{name}.md').read_text()
+
+
+def test_the_soak_keeps_the_bag_and_logs_of_a_run_that_did_not_hold_and_removes_only_that_runs(tmp_path):
+    """A soak run that failed once (2026-12-20) left nothing to read: its bag and logs went with the others."""
+    spec = importlib.util.spec_from_file_location('soak', REPO / 'benchmarks' / 'soak.py')
+    soak = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(soak)
+    work, kept = tmp_path / 'work', tmp_path / 'kept'
+    (work / 'run1.logs').mkdir(parents=True)
+    (work / 'run1.logs' / 'evaluator.log').write_text('joined after 0.7 s')
+    (work / 'run1.mcap').write_bytes(b'bag')
+    (work / 'run10.mcap').write_bytes(b'another run')
+    soak.clear_run(work, 1, kept)
+    assert sorted(p.name for p in (kept / 'run1').iterdir()) == ['run1.logs', 'run1.mcap']
+    assert (kept / 'run1' / 'run1.logs' / 'evaluator.log').read_text() == 'joined after 0.7 s'
+    assert [p.name for p in work.iterdir()] == ['run10.mcap']
+    soak.clear_run(work, 10)
+    assert list(work.iterdir()) == []
