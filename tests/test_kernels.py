@@ -221,6 +221,41 @@ print(geometry.segments_cross(np.zeros((1, 2)), np.ones((1, 2)), [[0.0, 1.0, 1.0
 '''
 
 
+A_CALL_WHILE_NUMBA_LOADS = '''
+import threading, time
+from mtd_core import geometry_kernels, jit
+loading = threading.Event()
+first = jit._PENDING[0]             # made first: while it is, no other kernel is
+make = first.make
+
+def slow_make(numba):
+    loading.set()
+    time.sleep(1.0)
+    return make(numba)
+
+first.make = slow_make
+results = []
+a = threading.Thread(target=lambda: results.append(geometry_kernels.minimum(1.0, 2.0)))
+a.start()
+loading.wait()
+try:
+    results.append(geometry_kernels.maximum(1.0, 2.0))     # another kernel, in another thread, mid-load
+except Exception as exc:
+    results.append(repr(exc))
+a.join()
+print(sorted(results, key=str))
+'''
+
+
+def test_a_kernel_called_while_another_thread_loads_numba_waits_for_it():
+    """A Dask worker with several threads runs several runs at once: a second thread's first kernel call can come
+    while the first thread is making the kernels."""
+    proc = subprocess.run([sys.executable, '-c', A_CALL_WHILE_NUMBA_LOADS], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == '[1.0, 2.0]'
+
+
 def test_numba_loads_at_the_first_kernel_call_not_with_the_modules_or_the_scenarios():
     """Importing numba costs about 0.5 s of CPU in each process that a run starts, and most never run a kernel."""
     proc = subprocess.run([sys.executable, '-c', NO_NUMBA], capture_output=True, text=True, timeout=300)

@@ -23,11 +23,14 @@ Python code instead (`interpreted`), so it needs no numba.
 
 import functools
 import sys
+import threading
 import types
 
 _PENDING = []
 '''Every kernel and intrinsic defined before numba was loaded, in definition order.'''
 _loaded = False
+_LOADING = threading.RLock()
+'''Held while numba loads and while a kernel is defined: two threads' first kernel calls load it once.'''
 
 
 class _Deferred:
@@ -55,25 +58,26 @@ class _Intrinsic(_Deferred):
 def _load_numba():
     """Import numba, make every pending kernel, and put each in place of its stand-in in the modules holding it."""
     global _loaded
-    if _loaded:
-        return
-    import numba
-    import numba.extending
-    _loaded = True
-    for deferred in _PENDING:
-        deferred.compiled = deferred.make(numba)
-        if isinstance(deferred, _Intrinsic):
-            _INTRINSICS.append(deferred.compiled)
-    made = {id(deferred): deferred.compiled for deferred in _PENDING}
-    holders = {deferred.__module__ for deferred in _PENDING}
-    for name, module in list(sys.modules.items()):
-        if module is None or not (name in holders or name == 'mtd_core' or name.startswith('mtd_core.')):
-            continue
-        namespace = vars(module)
-        for key, value in list(namespace.items()):
-            if isinstance(value, _Deferred):
-                namespace[key] = made[id(value)]
-    _PENDING.clear()
+    with _LOADING:
+        if _loaded:
+            return
+        import numba
+        import numba.extending
+        for deferred in _PENDING:
+            deferred.compiled = deferred.make(numba)
+            if isinstance(deferred, _Intrinsic):
+                _INTRINSICS.append(deferred.compiled)
+        made = {id(deferred): deferred.compiled for deferred in _PENDING}
+        holders = {deferred.__module__ for deferred in _PENDING}
+        for name, module in list(sys.modules.items()):
+            if module is None or not (name in holders or name == 'mtd_core' or name.startswith('mtd_core.')):
+                continue
+            namespace = vars(module)
+            for key, value in list(namespace.items()):
+                if isinstance(value, _Deferred):
+                    namespace[key] = made[id(value)]
+        _PENDING.clear()
+        _loaded = True
 
 
 def load():
@@ -88,10 +92,11 @@ def njit(function):
     """`function` compiled, cached on disk, callable without the GIL."""
     def make(numba):
         return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
-    if _loaded:
-        import numba
-        return make(numba)
-    return _Deferred(function, make)
+    with _LOADING:
+        if _loaded:
+            import numba
+            return make(numba)
+        return _Deferred(function, make)
 
 
 @njit
@@ -132,11 +137,15 @@ def interpreted(kernel):
         namespace = dict(function.__globals__)
         twin = types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__,
                                   function.__closure__)
-        _INTERPRETED[function] = twin
-        for name in function.__code__.co_names:
-            value = namespace.get(name)
-            if any(value is intrinsic for intrinsic in _INTRINSICS):
-                raise TypeError(f'{kernel!r} calls the intrinsic {name}, which has no Python code')
-            if isinstance(value, _Deferred) or (callable(value) and hasattr(value, 'py_func')):
-                namespace[name] = interpreted(value)
+        _INTERPRETED[function] = twin       # before its callees: a kernel that calls itself finds its twin
+        try:
+            for name in function.__code__.co_names:
+                value = namespace.get(name)
+                if any(value is intrinsic for intrinsic in _INTRINSICS):
+                    raise TypeError(f'{kernel!r} calls the intrinsic {name}, which has no Python code')
+                if isinstance(value, _Deferred) or (callable(value) and hasattr(value, 'py_func')):
+                    namespace[name] = interpreted(value)
+        except TypeError:
+            del _INTERPRETED[function]
+            raise
     return twin
