@@ -288,15 +288,7 @@ def remove_dead_shm(domain_id=None):
     Returns how many dead ports it kept because a live process maps them.
     """
     low = None if domain_id is None else PORT_BASE + PORT_DOMAIN_GAIN * domain_id
-    try:
-        names = os.listdir(SHM)
-    except OSError:
-        return 0
-    objects = {}
-    for name in names:
-        match = _SHM_FILE.fullmatch(name)
-        if match:
-            objects.setdefault(match.group(1), []).append(name)
+    objects = _fast_dds_objects()
     mapped, kept = None, 0
     for key, files in objects.items():
         if any(name.endswith(('_el', '_sl')) for name in files):
@@ -326,16 +318,9 @@ def remove_unused_domain_ports(domain_id, ended, settle=0.1):
     its way. Returns the ports removed.
     """
     low = PORT_BASE + PORT_DOMAIN_GAIN * domain_id
-    try:
-        names = os.listdir(SHM)
-    except OSError:
-        return []
-    objects = {}
-    for name in names:
-        match = _SHM_FILE.fullmatch(name)
-        if match and match.group(1).startswith('port') and low <= int(match.group(1)[4:]) < low + PORT_DOMAIN_GAIN:
-            objects.setdefault(match.group(1), []).append(name)
-    unused = {key: files for key, files in objects.items() if not any(n.endswith(('_el', '_sl')) for n in files)}
+    unused = {key: files for key, files in _fast_dds_objects().items()
+              if key.startswith('port') and low <= int(key[4:]) < low + PORT_DOMAIN_GAIN
+              and not any(n.endswith(('_el', '_sl')) for n in files)}
     if not unused:
         return []
     held = mapped_shm()
@@ -348,6 +333,20 @@ def remove_unused_domain_ports(domain_id, ended, settle=0.1):
                 (SHM / name).unlink()
         removed.append(key)
     return removed
+
+
+def _fast_dds_objects():
+    """{object key ('port7411', or a segment's 16 hex digits): its files in /dev/shm}."""
+    try:
+        names = os.listdir(SHM)
+    except OSError:
+        return {}
+    objects = {}
+    for name in names:
+        match = _SHM_FILE.fullmatch(name)
+        if match:
+            objects.setdefault(match.group(1), []).append(name)
+    return objects
 
 
 def _changed_since(name, since):

@@ -67,7 +67,6 @@ def _load_numba():
             deferred.compiled = deferred.make(numba)
             if isinstance(deferred, _Intrinsic):
                 _INTRINSICS.append(deferred.compiled)
-        made = {id(deferred): deferred.compiled for deferred in _PENDING}
         holders = {deferred.__module__ for deferred in _PENDING}
         for name, module in list(sys.modules.items()):
             if module is None or not (name in holders or name == 'mtd_core' or name.startswith('mtd_core.')):
@@ -75,7 +74,7 @@ def _load_numba():
             namespace = vars(module)
             for key, value in list(namespace.items()):
                 if isinstance(value, _Deferred):
-                    namespace[key] = made[id(value)]
+                    namespace[key] = value.compiled
         _PENDING.clear()
         _loaded = True
 

@@ -251,9 +251,6 @@ class _SpilledChunkIndexes:
         self._file.write(builder.end())
         self._count += 1
 
-    def __len__(self):
-        return self._count
-
     def __iter__(self):
         """One item that writes every record: `finish()` calls `write` on each item."""
         return iter([self] if self._count else [])
