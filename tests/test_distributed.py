@@ -20,6 +20,7 @@ from mtd_bringup.processes import (
     PORT_BASE,
     PORT_DOMAIN_GAIN,
     SHM,
+    DomainLease,
     isolated_env,
     mapped_shm,
     remove_dead_shm,
@@ -293,7 +294,10 @@ def test_a_whole_run_removes_only_the_unused_lock_less_ports_of_its_domain(domai
     """Fast DDS left a lock-less port of a whole run's domain once in the 200 launches of a loaded soak. A whole run's
     end removes such a port, but none that a live process holds and none outside its domain's range."""
     low = PORT_BASE + PORT_DOMAIN_GAIN * domain
-    dead, held, foreign = (SHM / f'fastrtps_port{port}' for port in (low + 200, low + 201, low - 1))    # no participant's
+    other = DomainLease()       # leased, so no other run's end sweeps it (make test's workers: domain - 1 did)
+    other.__enter__()
+    foreign_port = PORT_BASE + PORT_DOMAIN_GAIN * other.domain_id + 200
+    dead, held, foreign = (SHM / f'fastrtps_port{port}' for port in (low + 200, low + 201, foreign_port))  # no one's
     for path in (dead, held, foreign):
         path.write_bytes(b'')
     holder = subprocess.Popen([sys.executable, '-c', HOLD_OPEN, str(held)], stdout=subprocess.PIPE, text=True)
@@ -310,6 +314,7 @@ def test_a_whole_run_removes_only_the_unused_lock_less_ports_of_its_domain(domai
         holder.stdout.close()
         for path in (dead, held, foreign):
             path.unlink(missing_ok=True)
+        other.__exit__(None, None, None)
 
 
 def _taken_by_another(port, low, ours):
