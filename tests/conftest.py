@@ -2,6 +2,7 @@
 
 import os
 
+import netns
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -39,6 +40,18 @@ def pytest_collection_modifyitems(items):
         module = item.path.stem
         if set(ONE_WORKER.get(module, ())) & set(item.fixturenames):
             item.add_marker(pytest.mark.xdist_group(module))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """A test marked private_shm runs again in a /dev/shm of its own (netns.run_test_in_private_shm)."""
+    if pyfuncitem.get_closest_marker('private_shm') is None or netns.PRIVATE_SHM_ENV in os.environ:
+        return None
+    netns.skip_unless_root()
+    passed, output = netns.run_test_in_private_shm(pyfuncitem.nodeid, pyfuncitem.config.rootpath)
+    if not passed:
+        pytest.fail(f'in a private /dev/shm:\n{output}', pytrace=False)
+    return True
 
 
 @pytest.fixture(scope='session', autouse=True)

@@ -68,6 +68,28 @@ def skip_unless_root():
         pytest.skip(f'cannot make namespaces here: {probe.stderr.strip()}')
 
 
+#: Set in a test that `run_test_in_private_shm` runs, so it runs the test's body, not itself again: the pid of
+#: the process that started it, in the machine's mount namespace (nsenter --target it, to reach that /dev/shm).
+PRIVATE_SHM_ENV = 'MTD_TEST_IN_PRIVATE_SHM'
+
+
+def run_test_in_private_shm(nodeid, rootdir, timeout=600):
+    """Run one test (its pytest node id) in a mount namespace of its own, with a fresh tmpfs on /dev/shm.
+
+    For the tests that sweep /dev/shm and judge what is left: in the machine's one /dev/shm, the
+    participants and sweeps of `make test`'s other workers add and remove files under them. The
+    network namespace is the machine's, so DDS isolation is still the leased domain's. Returns
+    (passed, pytest's output).
+    """
+    script = 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec "$@"'
+    proc = subprocess.run(
+        ['unshare', '--mount', '--propagation', 'private', 'sh', '-c', script, 'sh',
+         sys.executable, '-m', 'pytest', '-q', '--no-header', '-p', 'no:xdist', '-p', 'no:cacheprovider', nodeid],
+        cwd=rootdir, env={**os.environ, PRIVATE_SHM_ENV: str(os.getpid())}, stdin=subprocess.DEVNULL, capture_output=True,
+        text=True, timeout=timeout, preexec_fn=_die_with_parent)
+    return proc.returncode == 0, (proc.stdout + proc.stderr).strip()
+
+
 def sweep_stale(prefix=PREFIX):
     """Delete the namespaces (and kill their processes) that runs which no longer exist left behind."""
     swept = []

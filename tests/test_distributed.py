@@ -12,6 +12,7 @@ import time
 import uuid
 from pathlib import Path
 
+import netns
 import numpy as np
 import pytest
 
@@ -20,12 +21,10 @@ from mtd_bringup.processes import (
     PORT_BASE,
     PORT_DOMAIN_GAIN,
     SHM,
-    DomainLease,
     isolated_env,
     mapped_shm,
     remove_dead_shm,
     resolve_executable,
-    shm_in_use,
 )
 from mtd_core.algorithms import REGISTRY
 from mtd_core.engine import run_once
@@ -290,14 +289,42 @@ def _files_of_ports(ports):
 HOLD_OPEN = 'import sys, time; f = open(sys.argv[1], "rb"); print("held", flush=True); time.sleep(600)'
 
 
+HOLD_NEW = 'import sys, time; f = open(sys.argv[1], "wb"); print("held", flush=True); time.sleep(600)'
+
+
+@pytest.mark.private_shm
+def test_a_file_of_the_same_name_in_another_dev_shm_is_not_held_here():
+    """mapped_shm matches files, not names: a process of the machine's /dev/shm holding a file named as one of this
+    /dev/shm's does not make ours held, while a process here holding ours does."""
+    name = f'fastrtps_port{PORT_BASE + PORT_DOMAIN_GAIN * 300}'
+    machine = ['nsenter', f'--target={os.environ[netns.PRIVATE_SHM_ENV]}', '--mount', '--']
+    outside = subprocess.Popen([*machine, sys.executable, '-c', HOLD_NEW,
+                                f'/dev/shm/{name}'], stdout=subprocess.PIPE, text=True)
+    inside = None
+    try:
+        assert outside.stdout.readline().strip() == 'held'
+        assert not (SHM / name).exists(), 'not a /dev/shm of its own'
+        (SHM / name).write_bytes(b'')
+        assert name not in mapped_shm()
+        inside = subprocess.Popen([sys.executable, '-c', HOLD_OPEN, str(SHM / name)], stdout=subprocess.PIPE, text=True)
+        assert inside.stdout.readline().strip() == 'held'
+        assert name in mapped_shm() and name in mapped_shm([inside.pid]) and name not in mapped_shm([outside.pid])
+    finally:
+        for proc in (outside, inside):
+            if proc is not None:
+                proc.kill()
+                proc.wait()
+                proc.stdout.close()
+        subprocess.run([*machine, 'rm', '-f', f'/dev/shm/{name}'], check=True)
+        (SHM / name).unlink(missing_ok=True)
+
+
+@pytest.mark.private_shm
 def test_a_whole_run_removes_only_the_unused_lock_less_ports_of_its_domain(domain):
     """Fast DDS left a lock-less port of a whole run's domain once in the 200 launches of a loaded soak. A whole run's
     end removes such a port, but none that a live process holds and none outside its domain's range."""
     low = PORT_BASE + PORT_DOMAIN_GAIN * domain
-    other = DomainLease()       # leased, so no other run's end sweeps it (make test's workers: domain - 1 did)
-    other.__enter__()
-    foreign_port = PORT_BASE + PORT_DOMAIN_GAIN * other.domain_id + 200
-    dead, held, foreign = (SHM / f'fastrtps_port{port}' for port in (low + 200, low + 201, foreign_port))  # no one's
+    dead, held, foreign = (SHM / f'fastrtps_port{port}' for port in (low + 200, low + 201, low + PORT_DOMAIN_GAIN + 200))
     for path in (dead, held, foreign):
         path.write_bytes(b'')
     holder = subprocess.Popen([sys.executable, '-c', HOLD_OPEN, str(held)], stdout=subprocess.PIPE, text=True)
@@ -314,21 +341,9 @@ def test_a_whole_run_removes_only_the_unused_lock_less_ports_of_its_domain(domai
         holder.stdout.close()
         for path in (dead, held, foreign):
             path.unlink(missing_ok=True)
-        other.__exit__(None, None, None)
 
 
-def _taken_by_another(port, low, ours):
-    """A port numbered from 7000 is the machine's: a participant of another run (make test's other workers) may have
-    taken a dead one over already, locked (its lock file held) or still opening it (mapped, its lock file not yet
-    made), and the sweep rightly keeps it. A port of the test's own domain is never another's."""
-    if low <= port < low + PORT_DOMAIN_GAIN:
-        return False
-    if shm_in_use(f'port{port}'):
-        return True
-    others = [pid for pid in os.listdir('/proc') if pid.isdigit() and int(pid) not in (ours.pid, os.getpid())]
-    return f'fastrtps_port{port}' in mapped_shm(others)
-
-
+@pytest.mark.private_shm
 def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_live_ones_kept(domain):
     """kill -9 of one of three participants: its segment, its ports and the ports of one that then closed are dead
     and removed, though the third still maps them; its own (lock file held) are kept, and go once it closes too."""
@@ -363,14 +378,14 @@ def test_what_a_killed_participant_had_open_in_shared_memory_is_removed_and_a_li
         while machine_ports & mapped_shm([procs[2].pid]) and time.monotonic() < deadline:
             time.sleep(0.5)
         remove_dead_shm(domain)
-        assert _files_of_ports(p for p in killed | closed if not _taken_by_another(p, low, procs[2])) == []
+        assert _files_of_ports(killed | closed) == []
         assert not any((SHM / name).exists() for name in segments)
         port_files = [('fastrtps_port', ''), ('fastrtps_port', '_el'), ('sem.fastrtps_port', '_mutex')]
         assert _files_of_ports(live) == sorted(f'{pre}{p}{post}' for p in live for pre, post in port_files)
         os.killpg(procs[2].pid, signal.SIGINT)
         procs[2].wait(60)
         remove_dead_shm(domain)
-        assert _files_of_ports(p for p in live if not _taken_by_another(p, low, procs[2])) == []
+        assert _files_of_ports(live) == []
     finally:
         for proc in procs:
             if proc.poll() is None:

@@ -170,6 +170,14 @@ def test_each_host_has_its_own_dev_shm(domain):
     assert netns.namespaces(net.prefix) == []
 
 
+@pytest.mark.private_shm
+def test_a_private_shm_test_runs_in_a_dev_shm_of_its_own():
+    """Not the machine's (that of the worker that started it), and holding no file of another test."""
+    machine = os.environ[netns.PRIVATE_SHM_ENV]
+    assert os.stat('/dev/shm').st_dev != os.stat(f'/proc/{machine}/root/dev/shm').st_dev
+    assert os.listdir('/dev/shm') == []
+
+
 def test_a_failing_test_leaves_no_process_or_namespace():
     with pytest.raises(RuntimeError):
         with netns.Network(1, 1) as net:

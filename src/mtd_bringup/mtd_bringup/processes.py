@@ -370,17 +370,33 @@ def shm_in_use(key):
 
 
 def mapped_shm(pids=None):
-    """The /dev/shm names the processes `pids` (any this user may read: None) map or hold open."""
+    """The /dev/shm names the processes `pids` (any this user may read: None) map or hold open.
+
+    Matched by device and inode, not by name: a process in another mount namespace (a host of the
+    multi-host tests, a test's private /dev/shm) maps files of the same names that are not these.
+    """
+    files = {}
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(SHM):
+            with contextlib.suppress(OSError):
+                st = entry.stat(follow_symlinks=False)
+                files[st.st_dev, st.st_ino] = entry.name
     held = set()
     for pid in pids if pids is not None else (p for p in os.listdir('/proc') if p.isdigit()):
         with contextlib.suppress(OSError):
             for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
-                if '/dev/shm/' in line:
-                    held.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0])
+                fields = line.split(maxsplit=5)
+                if len(fields) == 6 and fields[5].startswith('/dev/shm/'):
+                    major, minor = fields[3].split(':')
+                    name = files.get((os.makedev(int(major, 16), int(minor, 16)), int(fields[4])))
+                    if name is not None:
+                        held.add(name)
         with contextlib.suppress(OSError):
             for fd in os.listdir(f'/proc/{pid}/fd'):
                 with contextlib.suppress(OSError):
-                    target = os.readlink(f'/proc/{pid}/fd/{fd}')
-                    if target.startswith('/dev/shm/'):
-                        held.add(target[len('/dev/shm/'):])
+                    if os.readlink(f'/proc/{pid}/fd/{fd}').startswith('/dev/shm/'):
+                        st = os.stat(f'/proc/{pid}/fd/{fd}')
+                        name = files.get((st.st_dev, st.st_ino))
+                        if name is not None:
+                            held.add(name)
     return held
