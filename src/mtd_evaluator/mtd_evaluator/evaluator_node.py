@@ -66,9 +66,10 @@ class Evaluator(Node):
             self.recorder = RunRecorder(bag_path, self.scenario, {**run_info, 'steps': self.steps, 'warmup': self.warmup})
         self.meter = BandwidthMeter()
         # Every measured step's k-counts, which the launcher's summary is computed from: one int32 row a step (24
-        # bytes with 5 sensors), not a dict of numpy rows, so that a long run's evaluator barely grows.
-        self.counts = np.zeros((self.steps, self.n + 1), dtype=np.int32)
-        self.counted = np.zeros(self.steps, dtype=bool)
+        # bytes with 5 sensors) and its flag. Written whole now (np.full: np.zeros's pages are mapped only as the
+        # steps fill them, 25 bytes a step), so the evaluator's memory is flat over a run and a soak's growth is a leak.
+        self.counts = np.full((self.steps, self.n + 1), 0, dtype=np.int32)
+        self.counted = np.full(self.steps, False)
         self.events = []
         self.dropped = auth.DropCounter(self.get_logger())
         self.heard = {}              # (topic, sender) -> the last step taken from it
