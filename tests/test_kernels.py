@@ -1,10 +1,15 @@
 """The compiled kernels equal, bit for bit, the numpy code they replaced, on random and degenerate inputs.
 
 Each `_numpy_*` function here is that numpy code as it was, kept only as
-the reference. Coordinates are drawn from a few small values as well as from
-any finite float, so collinear, touching and zero-length segments, points on
-FOV edges, signed zeros and empty arrays all come up. Equal means the same
-bytes: -0.0 and 0.0 differ.
+the reference, with one change: its `np.dot` of two 2-vectors is `dot2`, the
+rounding of the host the kernels were made on, since OpenBLAS picks its ddot
+by CPU and np.dot is not one function across hosts (`test_dot_...`).
+Coordinates are drawn from a few small values as well as from any finite
+float, so collinear, touching and zero-length segments, points on FOV edges,
+signed zeros and empty arrays all come up. Equal means the same bytes: -0.0
+and 0.0 differ. Every NaN counts as one: IEEE 754 leaves a NaN's sign to the
+hardware, and which operand's NaN an operation passes on varies with the
+order of instructions, which differs between BLAS kernels.
 """
 
 import dataclasses
@@ -38,7 +43,30 @@ SEGMENTS = st.lists(st.tuples(COORD, COORD, COORD, COORD), max_size=6).map(
 
 def same(a, b):
     a, b = np.asarray(a), np.asarray(b)
+    if a.dtype.kind == 'f' and b.dtype == a.dtype:
+        a, b = (np.where(np.isnan(x), np.nan, x) for x in (a, b))
     return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def fma(x, y, z):
+    """x * y + z rounded once, exactly (Python 3.11 has no math.fma); IEEE's infinities and NaNs as x * y + z."""
+    if not np.isfinite(x) or not np.isfinite(y):
+        with np.errstate(all='ignore'):
+            return float(np.float64(x) * y + z)
+    if not np.isfinite(z):
+        return z        # the exact product is finite, however large
+    exact = fractions.Fraction(x) * fractions.Fraction(y) + fractions.Fraction(z)
+    try:
+        return float(exact)
+    except OverflowError:
+        return np.inf if exact > 0 else -np.inf
+
+
+def dot2(u, v):
+    """np.dot of two 2-vectors as OpenBLAS's Haswell and SkylakeX ddot round it, 0.0 + fma(u1, v1, u0 v0): the
+    numpy code's rounding on the Intel hosts the kernels were made on, and the kernels' on every host."""
+    with np.errstate(all='ignore'):
+        return np.float64(0.0 + fma(float(u[1]), float(v[1]), float(np.float64(u[0]) * v[0])))
 
 
 def pairs(draw, n=None):
@@ -101,7 +129,7 @@ def _numpy_bounce_step(start, velocity, segments):
         hits = _numpy_segments_cross(start, new, segments)
         for i in np.nonzero(hits.any(axis=1))[0]:
             d = _numpy_direction(segments[np.argmax(hits[i])])
-            velocity[i] = 2.0 * np.dot(velocity[i], d) * d - velocity[i]
+            velocity[i] = 2.0 * dot2(velocity[i], d) * d - velocity[i]
             new[i] = start[i]
     return new
 
@@ -115,7 +143,7 @@ def _numpy_move_sensors(start, commands, area, vmax, obstacles):
         hits = _numpy_segments_cross(start, target, obstacles)
         for i in np.nonzero(hits.any(axis=1))[0]:
             direction = _numpy_direction(obstacles[np.argmax(hits[i])])
-            slide = np.clip(start[i] + direction * np.dot(target[i] - start[i], direction), 0.0, area)
+            slide = np.clip(start[i] + direction * dot2(target[i] - start[i], direction), 0.0, area)
             if _numpy_segments_cross(start[i], slide, obstacles).any():
                 slide = start[i]
             target[i] = slide
@@ -139,7 +167,7 @@ def _numpy_skirt_obstacles(t, follow, obstacles):
     v = t[idx, 3:5]
     sign = follow[idx]
     for n in np.nonzero(sign == 0)[0]:
-        sign[n] = 1.0 if np.dot(v[n], d[n]) >= 0 else -1.0
+        sign[n] = 1.0 if dot2(v[n], d[n]) >= 0 else -1.0
     walk = start[idx] + (sign * np.hypot(v[:, 0], v[:, 1]))[:, None] * d
     back = _numpy_segments_cross(start[idx], walk, obstacles).any(axis=1)
     sign[back] = -sign[back]
@@ -153,15 +181,14 @@ def _numpy_skirt_obstacles(t, follow, obstacles):
 @hsettings(max_examples=EXAMPLES)
 @given(st.floats(allow_nan=False, width=64), st.floats(allow_nan=False), st.floats(allow_nan=False),
        st.floats(allow_nan=False))
-def test_dot_is_numpys_dot_of_two_vectors(a0, a1, b0, b1):
-    """np.dot of 2-vectors rounds as 0.0 + fma(a1, b1, fma(a0, b0, 0.0)) (OpenBLAS on this host), as the kernel does."""
-    a, b = np.array([a0, a1]), np.array([b0, b1])
+def test_dot_is_one_fused_multiply_add_after_a_product_and_np_dot_rounds_it_so_or_unfused(a0, a1, b0, b1):
+    """The kernel's dot is 0.0 + fma(a1, b1, a0 b0) on every host. np.dot of 2-vectors is OpenBLAS's ddot, which
+    OpenBLAS picks by CPU: it rounds so on Intel (Haswell, SkylakeX kernels) and a0 b0 + a1 b1 on AMD EPYC (Zen)."""
+    assert same(geometry_kernels.dot(a0, a1, b0, b1), dot2((a0, a1), (b0, b1)))
     with np.errstate(all='ignore'):
-        expected = np.dot(a, b)
-    assert same(geometry_kernels.dot(a0, a1, b0, b1), expected)
-    if all(np.isfinite([a0 * b0, a1 * b1, a0 * b0 + a1 * b1])):
-        exact = fractions.Fraction(a1) * fractions.Fraction(b1) + fractions.Fraction(float(a0 * b0))
-        assert float(exact) == expected, 'np.dot here is not one fused multiply-add after a product'
+        here = np.dot(np.array([a0, a1]), np.array([b0, b1]))
+        unfused = np.float64(a0) * b0 + np.float64(a1) * b1
+    assert same(here, dot2((a0, a1), (b0, b1))) or same(here, unfused)
 
 
 @pytest.mark.parametrize('a, b', [(0.0, -0.0), (-0.0, 0.0), (1.0, np.nan), (np.nan, 1.0), (-1.0, 2.0), (2.0, -1.0)])

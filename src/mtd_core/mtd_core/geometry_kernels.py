@@ -4,7 +4,9 @@ Each does the IEEE operations of the numpy code it replaced, in the same
 order, so the world's numbers are the same bits (tests/test_kernels.py
 checks each against that numpy code on random and degenerate inputs):
 `minimum`, `maximum` and `clip` are numpy's, zero signs and NaN included,
-and `dot` is `np.dot` of two 2-vectors as OpenBLAS computes it. The rules
+and `dot` is `np.dot` of two 2-vectors as OpenBLAS computed it on the Intel
+hosts the kernels were made on (OpenBLAS picks its ddot by CPU, so np.dot
+rounds otherwise on others; the kernels round so on every host). The rules
 themselves (what crossing, sliding, bouncing and skirting mean) are
 documented where the world uses them: geometry.py and world.py.
 """
@@ -42,7 +44,7 @@ def clip(x, lo, hi):
 
 @njit
 def dot(a0, a1, b0, b1):
-    """`np.dot` of (a0, a1) and (b0, b1): OpenBLAS's ddot fuses each multiply-add, numpy adds its sum to 0.0."""
+    """`np.dot` of (a0, a1) and (b0, b1) as Intel's OpenBLAS ddot rounds it: each multiply-add fused, 0.0 added."""
     return 0.0 + fma(a1, b1, fma(a0, b0, 0.0))
 
 

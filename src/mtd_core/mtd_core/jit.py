@@ -106,9 +106,10 @@ def _identity(x):
 def fma(typingctx, a, b, c):
     """a * b + c rounded once (LLVM's fma), for kernels that must equal numpy code that fuses.
 
-    `np.dot` of two 2-vectors is OpenBLAS's ddot, which on x86 hosts with
-    FMA computes `0.0 + fma(a1, b1, fma(a0, b0, 0.0))`; `geometry_kernels.dot`
-    writes that out so the kernels give its numbers on every host.
+    `np.dot` of two 2-vectors is OpenBLAS's ddot, which OpenBLAS picks by CPU:
+    on the Intel hosts the kernels were made on it computes `0.0 + fma(a1, b1,
+    fma(a0, b0, 0.0))`, on AMD EPYC (Zen) `a0 b0 + a1 b1`. `geometry_kernels.dot`
+    writes the first out, so the kernels give the same numbers on every host.
     """
     import numba
     sig = numba.types.float64(numba.types.float64, numba.types.float64, numba.types.float64)
