@@ -358,9 +358,12 @@ class WorldNode(Node):
         """Stay until every reader has acknowledged the end event and the last step record: exiting at once can take
         them with us.
 
-        A reader of a killed agent never acknowledges, hence the bound.
+        A reader of a killed agent never acknowledges, hence the bound. Only the evaluator reads the step record,
+        so its log says when the evaluator had not taken the last one.
         """
-        self.step_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
+        if not self.step_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout)):
+            self.get_logger().warning(f'the evaluator had not acknowledged the last step record {self.end_ack_timeout:g} s'
+                                      ' after it was sent')
         self.events_pub.wait_for_all_acked(Duration(seconds=self.end_ack_timeout))
 
     def report(self, event, **fields):
