@@ -257,7 +257,8 @@ class _SpilledChunkIndexes:
 
     def write(self, builder):
         self._file.seek(0)
-        builder.write(self._file.read())
+        while block := self._file.read(1 << 20):      # a block at a time: the summary itself is copy enough
+            builder.write(block)
 
     def close(self):
         self._file.close()
