@@ -48,8 +48,10 @@ def pytest_pyfunc_call(pyfuncitem):
     if pyfuncitem.get_closest_marker('private_shm') is None or netns.PRIVATE_SHM_ENV in os.environ:
         return None
     netns.skip_unless_root()
-    passed, output = netns.run_test_in_private_shm(pyfuncitem.nodeid, pyfuncitem.config.rootpath)
-    if not passed:
+    outcome, output = netns.run_test_in_private_shm(pyfuncitem.nodeid, pyfuncitem.config.rootpath)
+    if outcome == 'skipped':
+        pytest.skip(f'in a private /dev/shm: {output.splitlines()[-2] if len(output.splitlines()) > 1 else output}')
+    if outcome != 'passed':
         pytest.fail(f'in a private /dev/shm:\n{output}', pytrace=False)
     return True
 

@@ -78,16 +78,20 @@ def run_test_in_private_shm(nodeid, rootdir, timeout=600):
 
     For the tests that sweep /dev/shm and judge what is left: in the machine's one /dev/shm, the
     participants and sweeps of `make test`'s other workers add and remove files under them. The
-    network namespace is the machine's, so DDS isolation is still the leased domain's. Returns
-    (passed, pytest's output).
+    network namespace is the machine's, so DDS isolation is still the leased domain's. Returns its
+    outcome ('passed', 'skipped' or 'failed', from pytest's summary line) and pytest's output.
     """
     script = 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec "$@"'
     proc = subprocess.run(
         ['unshare', '--mount', '--propagation', 'private', 'sh', '-c', script, 'sh',
-         sys.executable, '-m', 'pytest', '-q', '--no-header', '-p', 'no:xdist', '-p', 'no:cacheprovider', nodeid],
+         sys.executable, '-m', 'pytest', '-q', '-rs', '--no-header', '-p', 'no:xdist', '-p', 'no:cacheprovider', nodeid],
         cwd=rootdir, env={**os.environ, PRIVATE_SHM_ENV: str(os.getpid())}, stdin=subprocess.DEVNULL, capture_output=True,
         text=True, timeout=timeout, preexec_fn=_die_with_parent)
-    return proc.returncode == 0, (proc.stdout + proc.stderr).strip()
+    output = (proc.stdout + proc.stderr).strip()
+    summary = output.splitlines()[-1] if output else ''
+    if proc.returncode == 0 and re.search(r'\b1 (passed|skipped)\b', summary):
+        return re.search(r'\b1 (passed|skipped)\b', summary).group(1), output
+    return 'failed', output
 
 
 def sweep_stale(prefix=PREFIX):
