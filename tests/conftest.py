@@ -50,7 +50,8 @@ def pytest_pyfunc_call(pyfuncitem):
     netns.skip_unless_root()
     outcome, output = netns.run_test_in_private_shm(pyfuncitem.nodeid, pyfuncitem.config.rootpath)
     if outcome == 'skipped':
-        pytest.skip(f'in a private /dev/shm: {output.splitlines()[-2] if len(output.splitlines()) > 1 else output}')
+        reason = next((line for line in output.splitlines() if line.startswith('SKIPPED')), output)
+        pytest.skip(f'in a private /dev/shm: {reason}')
     if outcome != 'passed':
         pytest.fail(f'in a private /dev/shm:\n{output}', pytrace=False)
     return True

@@ -68,6 +68,8 @@ def skip_unless_root():
         pytest.skip(f'cannot make namespaces here: {probe.stderr.strip()}')
 
 
+#: A fresh tmpfs on /dev/shm, in a mount namespace just unshared: a host's, or one test's.
+_MOUNT_PRIVATE_SHM = 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm'
 #: Set in a test that `run_test_in_private_shm` runs, so it runs the test's body, not itself again: the pid of
 #: the process that started it, in the machine's mount namespace (nsenter --target it, to reach that /dev/shm).
 PRIVATE_SHM_ENV = 'MTD_TEST_IN_PRIVATE_SHM'
@@ -81,17 +83,15 @@ def run_test_in_private_shm(nodeid, rootdir, timeout=600):
     network namespace is the machine's, so DDS isolation is still the leased domain's. Returns its
     outcome ('passed', 'skipped' or 'failed', from pytest's summary line) and pytest's output.
     """
-    script = 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec "$@"'
+    script = f'{_MOUNT_PRIVATE_SHM} && exec "$@"'
     proc = subprocess.run(
         ['unshare', '--mount', '--propagation', 'private', 'sh', '-c', script, 'sh',
          sys.executable, '-m', 'pytest', '-q', '-rs', '--no-header', '-p', 'no:xdist', '-p', 'no:cacheprovider', nodeid],
         cwd=rootdir, env={**os.environ, PRIVATE_SHM_ENV: str(os.getpid())}, stdin=subprocess.DEVNULL, capture_output=True,
         text=True, timeout=timeout, preexec_fn=_die_with_parent)
     output = (proc.stdout + proc.stderr).strip()
-    summary = output.splitlines()[-1] if output else ''
-    if proc.returncode == 0 and re.search(r'\b1 (passed|skipped)\b', summary):
-        return re.search(r'\b1 (passed|skipped)\b', summary).group(1), output
-    return 'failed', output
+    summary = re.search(r'\b1 (passed|skipped)\b', output.splitlines()[-1] if output else '')
+    return (summary.group(1) if proc.returncode == 0 and summary else 'failed'), output
 
 
 def sweep_stale(prefix=PREFIX):
@@ -223,7 +223,7 @@ class Host:
 
     def _start_holder(self):
         """A process that keeps this host's mount namespace, with a fresh tmpfs on /dev/shm, alive."""
-        script = 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm && echo ready && exec sleep infinity'
+        script = f'{_MOUNT_PRIVATE_SHM} && echo ready && exec sleep infinity'
         self._holder = subprocess.Popen(
             ['ip', 'netns', 'exec', self.ns, 'unshare', '--mount', '--propagation', 'private', 'sh', '-c', script],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,

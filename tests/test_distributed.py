@@ -289,19 +289,17 @@ def _files_of_ports(ports):
 HOLD_OPEN = 'import sys, time; f = open(sys.argv[1], "rb"); print("held", flush=True); time.sleep(600)'
 
 
-HOLD_NEW = 'import sys, time; f = open(sys.argv[1], "wb"); print("held", flush=True); time.sleep(600)'
-
-
 @pytest.mark.private_shm
 def test_a_file_of_the_same_name_in_another_dev_shm_is_not_held_here():
     """mapped_shm matches files, not names: a process of the machine's /dev/shm holding a file named as one of this
     /dev/shm's does not make ours held, while a process here holding ours does."""
     name = f'fastrtps_port{PORT_BASE + PORT_DOMAIN_GAIN * 300}'
     machine = ['nsenter', f'--target={os.environ[netns.PRIVATE_SHM_ENV]}', '--mount', '--']
-    outside = subprocess.Popen([*machine, sys.executable, '-c', HOLD_NEW,
-                                f'/dev/shm/{name}'], stdout=subprocess.PIPE, text=True)
-    inside = None
+    outside = inside = None
     try:
+        subprocess.run([*machine, 'touch', f'/dev/shm/{name}'], check=True)
+        outside = subprocess.Popen([*machine, sys.executable, '-c', HOLD_OPEN, f'/dev/shm/{name}'],
+                                   stdout=subprocess.PIPE, text=True)
         assert outside.stdout.readline().strip() == 'held'
         assert not (SHM / name).exists(), 'not a /dev/shm of its own'
         (SHM / name).write_bytes(b'')
