@@ -266,15 +266,34 @@ def test_zeroed_padding_keeps_every_value_and_the_length_of_rclpys_bytes():
 
 
 def test_every_recorded_type_serializes_to_the_same_bytes_in_every_process():
-    """rclpy's gaps differ from process to process; `cdr.serialize`'s are zero, so its bytes do not."""
+    """rclpy leaves its gaps as the heap had them; `cdr.serialize` zeroes them, so its bytes are the same everywhere.
+
+    Each process fills the freed heap with its own byte before every
+    serialization, so that rclpy's buffer, taken from it, shows what its
+    gaps hold: a byte of the last owner's, not of the message.
+    """
     import subprocess
     import sys
     script = '''
+import ctypes, sys
 import numpy as np
 from mtd_core.scenario import load_scenario
 from mtd_core.world import Snapshot
 from mtd_interfaces import cdr, convert
 from rclpy.serialization import serialize_message
+libc = ctypes.CDLL(None)
+libc.malloc.restype, libc.malloc.argtypes, libc.free.argtypes = ctypes.c_void_p, [ctypes.c_size_t], [ctypes.c_void_p]
+SIZES = [size for size in range(16, 8192, 16) for _ in range(8)]   # 8 a size class: more than glibc's tcache keeps
+def dirty_heap(byte):
+    blocks = [libc.malloc(size) for size in SIZES]
+    for block, size in zip(blocks, SIZES):
+        ctypes.memset(block, byte, size)
+    for block in blocks:
+        libc.free(block)
+def serialized(serialize, m, byte):
+    dirty_heap(byte)
+    return serialize(m).hex()
+byte = int(sys.argv[1])
 s = load_scenario('standard')
 sensors = np.array(s.sensors, dtype=float)
 targets = np.array([[3, 10.0, 20.0, 1.0, 0.5], [4, 200.0, 100.0, -1.0, 0.0]])
@@ -282,12 +301,13 @@ snap = Snapshot(40, sensors, targets, np.ones((len(sensors), 2), dtype=bool))
 msgs = [convert.pose_array(40, sensors), convert.view_markers(40, snap, s.fov, s.obstacles, s.area),
         convert.obstacles_marker(s.obstacles, 40), convert.histogram_msg(40, [1, 2, 0, 0, 0, 0]), convert.clock_msg(40),
         convert.event_msg('end', steps=40, dead=[])]
-print(' '.join(cdr.serialize(m).hex() for m in msgs), '|', ' '.join(serialize_message(m).hex() for m in msgs))
+print(' '.join(serialized(cdr.serialize, m, byte) for m in msgs), '|',
+      ' '.join(serialized(serialize_message, m, byte) for m in msgs[:3]))
 '''
-    outputs = [subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, check=True).stdout.split('|')
-               for _ in range(3)]
+    outputs = [subprocess.run([sys.executable, '-c', script, str(byte)], capture_output=True, text=True,
+                              check=True).stdout.split('|') for byte in (0xA5, 0x5A, 0xC3)]
     assert len({zeroed for zeroed, _ in outputs}) == 1
-    assert len({raw for _, raw in outputs}) > 1, 'rclpy zeroes its gaps now: cdr.serialize may be dropped'
+    assert len({raw for _, raw in outputs}) == 3, 'rclpy zeroes its gaps now: cdr.serialize may be dropped'
 
 
 def test_bytes_of_another_type_or_length_are_refused_by_the_padding_walk():
