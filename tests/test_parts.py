@@ -2,10 +2,12 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,8 +23,10 @@ STEPS, WARMUP, SEED = 120, 30, 4
 RUN = ['--algorithm', 'sj', '--case', 'unknown', '--steps', str(STEPS), '--warmup', str(WARMUP)]
 
 
-def _launch(*args, key, domain, seed=SEED):
+def _launch(*args, key, domain, seed=SEED, tmpdir=None):
     env = {k: v for k, v in os.environ.items() if not k.startswith('ROS_')}
+    if tmpdir is not None:
+        env['TMPDIR'] = str(tmpdir)
     return subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'launch', *RUN, '--seed', str(seed), '--no-bag',
                              '--run-key-file', str(key), '--domain-id', str(domain), *args],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -97,11 +101,15 @@ def test_a_run_missing_an_agent_is_degraded_exits_3_and_accept_degraded_exits_0(
 
 def test_a_run_no_agent_joins_never_starts_and_names_the_likely_cause(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
-    proc = _launch('--nodes', 'world,evaluator', '--startup-timeout', '3', key=key, domain=domain)
+    proc = _launch('--nodes', 'world,evaluator', '--startup-timeout', '3', key=key, domain=domain, tmpdir=tmp_path)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 1 and len(_lines(err)) == 1, err
     assert 'no agent joined within 3 s' in err and 'LOCALHOST' in err
     assert 'k   fraction' not in out
+    kept = re.search(r'\(node logs in (\S+)/\)$', err.strip())
+    assert kept and Path(kept[1]).parent == tmp_path, err       # --no-bag: the failed run's logs are kept all the same
+    assert sorted(p.name for p in Path(kept[1]).iterdir()) == ['evaluator.log', 'world.log']
+    assert 'no agent joined within 3 s' in (Path(kept[1]) / 'world.log').read_text()
 
 
 def test_agents_whose_parameters_disagree_with_the_world_say_so_and_stop(tmp_path, domain):

@@ -187,9 +187,10 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
 
     `nodes`: the names to start here (default: all). `domain_id`: the run's
     domain (default: a leased one). `keep_logs`: a directory that gets every
-    node's log when the run is over. `key_file`: the run key (default: a
-    fresh one, which only works when every node runs here). `agents_per_process`:
-    see `process_plan`. `foxglove`: (host, port) to serve the run on with the
+    node's log when the run is over; without one, a run that fails keeps
+    them in a new temporary directory, which its error names. `key_file`:
+    the run key (default: a fresh one, which only works when every node runs
+    here). `agents_per_process`: see `process_plan`. `foxglove`: (host, port) to serve the run on with the
     Foxglove bridge, one more process that nothing waits for; a bridge that
     fails is a warning. `foxglove_wait`: seconds the world holds the first
     step for a Foxglove client (0: none).
@@ -206,6 +207,7 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
         plan = run_processes(scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors, summary_path,
                              bag_path, key_path, agent_timeout, startup_timeout, agents_per_process, nodes, foxglove,
                              foxglove_wait)
+        keep = keep_logs
         try:
             for name, package, exe, node_name, params in plan:
                 procs.start(name, [str(resolve_executable(package, exe)), *ros_args(node_name, params)])
@@ -225,13 +227,21 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
                                      f'{procs.log_tail(name, 1)}' for name, proc in procs.children.items()
                                      if name.startswith('agent_') and proc.returncode not in (None, 0)]
             return summary
+        except LaunchError as exc:
+            keep = keep or tempfile.mkdtemp(prefix='mtd-launch-logs-')
+            raise LaunchError(f'{exc} (node logs in {keep}/)') from None
         finally:
             procs.stop()
-            if keep_logs is not None:
-                keep = Path(keep_logs)
-                keep.mkdir(parents=True, exist_ok=True)
-                for log in Path(tmp).glob('*.log'):
-                    shutil.copy(log, keep / log.name)
+            if keep is not None:
+                _keep_logs(tmp, keep)
+
+
+def _keep_logs(log_dir, keep):
+    """Copy every node's log (complete: the nodes are stopped) into `keep`."""
+    keep = Path(keep)
+    keep.mkdir(parents=True, exist_ok=True)
+    for log in Path(log_dir).glob('*.log'):
+        shutil.copy(log, keep / log.name)
 
 
 def _wait_for_the_run(procs, deadline, timeout):
@@ -254,7 +264,8 @@ def _wait_for_the_run(procs, deadline, timeout):
             raise LaunchError(f'{name.replace("_", " ")} failed (exit {children[name].returncode}): '
                               f'{procs.log_tail(name, 1)}')
     if leader == 'world' and 'evaluator' in children and not procs.wait(['evaluator'], 30.0):
-        raise LaunchError(f'the evaluator did not finish within 30 s of the world: {procs.log_tail("evaluator")}')
+        raise LaunchError(f'the evaluator did not finish within 30 s of the world: {procs.log_tail("evaluator")}; '
+                          f'the world: {procs.log_tail("world", 2)}')
     procs.wait([n for n in children if is_agent_process(n)], 5.0)
 
 
