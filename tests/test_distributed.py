@@ -21,15 +21,18 @@ from mtd_bringup.processes import (
     PORT_BASE,
     PORT_DOMAIN_GAIN,
     SHM,
+    ProcessGroup,
     isolated_env,
     mapped_shm,
     remove_dead_shm,
     resolve_executable,
+    ros_args,
 )
 from mtd_core.algorithms import REGISTRY
 from mtd_core.engine import run_once
 from mtd_core.scenario import load_scenario, resolve_path
 from mtd_interfaces import auth
+from mtd_interfaces.node_main import STACK_SIGNAL
 
 STEPS, WARMUP = 120, 30
 ALGORITHMS = [a for a in ('krishna', 'parker', 'sj', 'random') if a in REGISTRY]
@@ -148,6 +151,34 @@ def _mtd_launch(token, *args):
     env = dict(os.environ, MTD_TEST_TOKEN=token)
     return subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'launch', *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _catches(pid, sig):
+    """Whether process `pid` has a handler for `sig` (its SigCgt mask in /proc)."""
+    caught = next(line for line in Path(f'/proc/{pid}/status').read_text().splitlines() if line.startswith('SigCgt:'))
+    return bool(int(caught.split()[1], 16) >> (sig - 1) & 1)
+
+
+def test_a_node_asked_for_its_stacks_writes_them_to_its_log_and_goes_on(tmp_path, domain):
+    """How the launcher learns where a node that outlived its run is stuck (ProcessGroup.dump_stacks)."""
+    key = auth.write_key_file(tmp_path / 'run.key')
+    procs = ProcessGroup(isolated_env(domain), tmp_path)
+    params = {'scenario': 'standard', 'algorithm': 'random', 'run_key_file': key, 'startup_timeout': 60.0}
+    evaluator = procs.start('evaluator', [str(resolve_executable('mtd_evaluator', 'evaluator')),
+                                          *ros_args('mtd_evaluator', params)])
+    try:
+        deadline = time.monotonic() + 60
+        while not _catches(evaluator.pid, STACK_SIGNAL) and time.monotonic() < deadline:
+            assert evaluator.poll() is None, procs.log_tail('evaluator')
+            time.sleep(0.05)
+        assert procs.dump_stacks(['evaluator']) == ['evaluator']
+        stacks = (tmp_path / 'evaluator.log').read_text()
+        assert 'most recent call first' in stacks and 'in run_nodes' in stacks and 'node_main.py' in stacks, stacks
+        time.sleep(0.5)
+        assert evaluator.poll() is None, 'the node died of the signal'
+    finally:
+        procs.stop()
+    assert procs.dump_stacks(['evaluator']) == []
 
 
 def test_sigint_stops_the_launch_and_leaves_no_process(tmp_path):

@@ -255,7 +255,8 @@ def _wait_for_the_run(procs, deadline, timeout):
     waiting = [leader] if leader else list(children)
     while any(children[name].poll() is None for name in waiting):
         if time.monotonic() > deadline:
-            raise LaunchError(f'run did not finish within {timeout:.0f} s')
+            dumped = procs.dump_stacks(waiting)
+            raise LaunchError(f'run did not finish within {timeout:.0f} s' + _stacks_in(dumped))
         if leader == 'world' and 'evaluator' in children and children['evaluator'].poll() not in (None, 0):
             raise LaunchError(f'the evaluator failed: {procs.log_tail("evaluator")}')
         time.sleep(0.05)
@@ -264,9 +265,15 @@ def _wait_for_the_run(procs, deadline, timeout):
             raise LaunchError(f'{name.replace("_", " ")} failed (exit {children[name].returncode}): '
                               f'{procs.log_tail(name, 1)}')
     if leader == 'world' and 'evaluator' in children and not procs.wait(['evaluator'], 30.0):
-        raise LaunchError(f'the evaluator did not finish within 30 s of the world: {procs.log_tail("evaluator")}; '
-                          f'the world: {procs.log_tail("world", 2)}')
+        tail = procs.log_tail('evaluator')
+        dumped = procs.dump_stacks(['evaluator'])
+        raise LaunchError(f'the evaluator did not finish within 30 s of the world: {tail}; '
+                          f'the world: {procs.log_tail("world", 2)}' + _stacks_in(dumped))
     procs.wait([n for n in children if is_agent_process(n)], 5.0)
+
+
+def _stacks_in(names):
+    return f'; the stacks of {", ".join(n.replace("_", " ") for n in names)} are in the log' if names else ''
 
 
 def _raise_interrupt(signum, frame):

@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from mtd_interfaces.node_main import STACK_SIGNAL
+
 REPO = Path(__file__).resolve().parents[3]
 WORKSPACE_INSTALL = REPO / 'ros2_ws' / 'install'
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / 'mtd-ros-domains'
@@ -211,6 +213,27 @@ class ProcessGroup:
 
     def alive(self):
         return {n: p for n, p in self.children.items() if p.poll() is None}
+
+    def dump_stacks(self, names, timeout=2.0):
+        """Have each live child of `names` write its threads' Python stacks to its log (`STACK_SIGNAL`); the names.
+
+        For a node that outlived its run: its log then says where it is stuck.
+        """
+        sizes = {}
+        for name in names:
+            if self.children[name].poll() is None:
+                sizes[name] = self._log_size(name)
+                self.children[name].send_signal(STACK_SIGNAL)
+        deadline = time.monotonic() + timeout
+        while any(self._log_size(name) == size for name, size in sizes.items()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return [name for name, size in sizes.items() if self._log_size(name) != size]
+
+    def _log_size(self, name):
+        try:
+            return (self.log_dir / f'{name}.log').stat().st_size
+        except OSError:
+            return -1
 
     def wait(self, names, timeout):
         deadline = time.monotonic() + timeout

@@ -8,7 +8,9 @@ algorithm that fails, or a `StartError`, is one line on stderr and exit
 message) says so and exits 1.
 """
 
+import faulthandler
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -38,6 +40,10 @@ def use_lockstep_profile(environ=os.environ):
     if not (environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') or environ.get('FASTDDS_DEFAULT_PROFILES_FILE')):
         environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
 
+
+#: The signal on which an mtd process writes every thread's Python stack to its stderr (its log under `mtd launch`),
+#: and goes on: how a launcher asks a node that outlived its run where it is stuck.
+STACK_SIGNAL = signal.SIGUSR1
 
 #: MTD_EXECUTOR: which executor spins a process's nodes.
 EXECUTORS = ('events', 'single')
@@ -78,6 +84,7 @@ def run_nodes(factories, name, args=None, wrap_up=None):
     exits when the last one is done, 1 if any of them says why it stopped.
     """
     use_lockstep_profile()
+    faulthandler.register(STACK_SIGNAL, all_threads=True)
     rclpy.init(args=args)
     nodes, failed = [], []
     executor = None
