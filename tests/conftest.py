@@ -1,6 +1,7 @@
 """Test-wide isolation: every DDS participant a test makes stays on localhost, in a leased domain."""
 
 import os
+import signal
 
 import netns
 import pytest
@@ -18,6 +19,11 @@ _FUZZ = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthC
 settings.register_profile('bounded', max_examples=60, derandomize=True, **_FUZZ)
 settings.register_profile('nightly', max_examples=5000, **_FUZZ)
 settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'bounded'))
+
+# A shell starts a background job (`make test &`, a CI step's) with SIGINT ignored, and every process it starts
+# inherits that: the tests that Ctrl-C a process of theirs need it to hear SIGINT as a user's would.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)

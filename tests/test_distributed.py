@@ -171,14 +171,14 @@ def test_a_node_asked_for_its_stacks_writes_them_to_its_log_and_goes_on(tmp_path
         while not _catches(evaluator.pid, STACK_SIGNAL) and time.monotonic() < deadline:
             assert evaluator.poll() is None, procs.log_tail('evaluator')
             time.sleep(0.05)
-        assert procs.dump_stacks(['evaluator']) == ['evaluator']
+        assert procs.dump_stacks(['evaluator'], STACK_SIGNAL) == ['evaluator']
         stacks = (tmp_path / 'evaluator.log').read_text()
         assert 'most recent call first' in stacks and 'in run_nodes' in stacks and 'node_main.py' in stacks, stacks
         time.sleep(0.5)
         assert evaluator.poll() is None, 'the node died of the signal'
     finally:
         procs.stop()
-    assert procs.dump_stacks(['evaluator']) == []
+    assert procs.dump_stacks(['evaluator'], STACK_SIGNAL) == []
 
 
 def test_sigint_stops_the_launch_and_leaves_no_process(tmp_path):

@@ -26,6 +26,7 @@ import numpy as np
 from mtd_core import metrics
 from mtd_core.scenario import load_scenario, resolve_path
 from mtd_interfaces import auth, live_view
+from mtd_interfaces.node_main import STACK_SIGNAL
 
 from .errors import UsageError
 from .processes import Discovery, DomainLease, LaunchError, ProcessGroup, isolated_env, resolve_executable, ros_args
@@ -255,7 +256,7 @@ def _wait_for_the_run(procs, deadline, timeout):
     waiting = [leader] if leader else list(children)
     while any(children[name].poll() is None for name in waiting):
         if time.monotonic() > deadline:
-            dumped = procs.dump_stacks(waiting)
+            dumped = procs.dump_stacks(waiting, STACK_SIGNAL)
             raise LaunchError(f'run did not finish within {timeout:.0f} s' + _stacks_in(dumped))
         if leader == 'world' and 'evaluator' in children and children['evaluator'].poll() not in (None, 0):
             raise LaunchError(f'the evaluator failed: {procs.log_tail("evaluator")}')
@@ -266,7 +267,7 @@ def _wait_for_the_run(procs, deadline, timeout):
                               f'{procs.log_tail(name, 1)}')
     if leader == 'world' and 'evaluator' in children and not procs.wait(['evaluator'], 30.0):
         tail = procs.log_tail('evaluator')
-        dumped = procs.dump_stacks(['evaluator'])
+        dumped = procs.dump_stacks(['evaluator'], STACK_SIGNAL)
         raise LaunchError(f'the evaluator did not finish within 30 s of the world: {tail}; '
                           f'the world: {procs.log_tail("world", 2)}' + _stacks_in(dumped))
     procs.wait([n for n in children if is_agent_process(n)], 5.0)

@@ -22,8 +22,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from mtd_interfaces.node_main import STACK_SIGNAL
-
 REPO = Path(__file__).resolve().parents[3]
 WORKSPACE_INSTALL = REPO / 'ros2_ws' / 'install'
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / 'mtd-ros-domains'
@@ -214,16 +212,16 @@ class ProcessGroup:
     def alive(self):
         return {n: p for n, p in self.children.items() if p.poll() is None}
 
-    def dump_stacks(self, names, timeout=2.0):
-        """Have each live child of `names` write its threads' Python stacks to its log (`STACK_SIGNAL`); the names.
+    def dump_stacks(self, names, stack_signal, timeout=2.0):
+        """Send each live child of `names` the signal on which it writes its threads' stacks to its log; the names.
 
-        For a node that outlived its run: its log then says where it is stuck.
+        For a node that outlived its run (`node_main.STACK_SIGNAL`): its log then says where it is stuck.
         """
         sizes = {}
         for name in names:
             if self.children[name].poll() is None:
                 sizes[name] = self._log_size(name)
-                self.children[name].send_signal(STACK_SIGNAL)
+                self.children[name].send_signal(stack_signal)
         deadline = time.monotonic() + timeout
         while any(self._log_size(name) == size for name, size in sizes.items()) and time.monotonic() < deadline:
             time.sleep(0.05)
