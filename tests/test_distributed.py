@@ -22,6 +22,7 @@ from mtd_bringup.processes import (
     PORT_DOMAIN_GAIN,
     SHM,
     ProcessGroup,
+    catches,
     isolated_env,
     mapped_shm,
     remove_dead_shm,
@@ -153,32 +154,30 @@ def _mtd_launch(token, *args):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
-def _catches(pid, sig):
-    """Whether process `pid` has a handler for `sig` (its SigCgt mask in /proc)."""
-    caught = next(line for line in Path(f'/proc/{pid}/status').read_text().splitlines() if line.startswith('SigCgt:'))
-    return bool(int(caught.split()[1], 16) >> (sig - 1) & 1)
-
-
 def test_a_node_asked_for_its_stacks_writes_them_to_its_log_and_goes_on(tmp_path, domain):
-    """How the launcher learns where a node that outlived its run is stuck (ProcessGroup.dump_stacks)."""
+    """How the launcher learns where a node that outlived its run is stuck (ProcessGroup.dump_stacks).
+
+    A process that does not catch the signal (one not in Python yet, or past its exit) is not sent it.
+    """
     key = auth.write_key_file(tmp_path / 'run.key')
     procs = ProcessGroup(isolated_env(domain), tmp_path)
     params = {'scenario': 'standard', 'algorithm': 'random', 'run_key_file': key, 'startup_timeout': 60.0}
     evaluator = procs.start('evaluator', [str(resolve_executable('mtd_evaluator', 'evaluator')),
                                           *ros_args('mtd_evaluator', params)])
+    sleeper = procs.start('sleeper', ['sleep', '60'])
     try:
         deadline = time.monotonic() + 60
-        while not _catches(evaluator.pid, STACK_SIGNAL) and time.monotonic() < deadline:
+        while not catches(evaluator.pid, STACK_SIGNAL) and time.monotonic() < deadline:
             assert evaluator.poll() is None, procs.log_tail('evaluator')
             time.sleep(0.05)
-        assert procs.dump_stacks(['evaluator'], STACK_SIGNAL) == ['evaluator']
+        assert procs.dump_stacks(['evaluator', 'sleeper'], STACK_SIGNAL) == {'evaluator': True, 'sleeper': False}
         stacks = (tmp_path / 'evaluator.log').read_text()
         assert 'most recent call first' in stacks and 'in run_nodes' in stacks and 'node_main.py' in stacks, stacks
         time.sleep(0.5)
         assert evaluator.poll() is None, 'the node died of the signal'
+        assert sleeper.poll() is None, 'a process without a handler was sent the signal'
     finally:
         procs.stop()
-    assert procs.dump_stacks(['evaluator'], STACK_SIGNAL) == []
 
 
 def test_sigint_stops_the_launch_and_leaves_no_process(tmp_path):

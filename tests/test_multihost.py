@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import netns
 import numpy as np
@@ -33,7 +34,8 @@ def _part(host, nodes, key, domain, discovery, *extra, steps=STEPS):
     """This host's part of the run: `mtd launch --nodes NODES` in the host, output piped."""
     argv = [sys.executable, '-m', 'mtd_bringup.cli', 'launch', *RUN, '--steps', str(steps), '--nodes', nodes,
             '--run-key-file', str(key), '--domain-id', str(domain), '--discovery', discovery, '--no-bag', *extra]
-    return host.popen(argv, env=netns.dds_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = dict(netns.dds_env(domain), TMPDIR=str(Path(key).parent))    # where a failed part keeps its node logs
+    return host.popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _sim_k():

@@ -23,10 +23,10 @@ STEPS, WARMUP, SEED = 120, 30, 4
 RUN = ['--algorithm', 'sj', '--case', 'unknown', '--steps', str(STEPS), '--warmup', str(WARMUP)]
 
 
-def _launch(*args, key, domain, seed=SEED, tmpdir=None):
-    env = {k: v for k, v in os.environ.items() if not k.startswith('ROS_')}
-    if tmpdir is not None:
-        env['TMPDIR'] = str(tmpdir)
+def _launch(*args, key, domain, seed=SEED):
+    # A part that fails keeps its node logs under TMPDIR: the test's own directory. (With --domain-id
+    # it leases no domain, whose locks are under TMPDIR too.)
+    env = {k: v for k, v in os.environ.items() if not k.startswith('ROS_')} | {'TMPDIR': str(Path(key).parent)}
     return subprocess.Popen([sys.executable, '-m', 'mtd_bringup.cli', 'launch', *RUN, '--seed', str(seed), '--no-bag',
                              '--run-key-file', str(key), '--domain-id', str(domain), *args],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -101,7 +101,7 @@ def test_a_run_missing_an_agent_is_degraded_exits_3_and_accept_degraded_exits_0(
 
 def test_a_run_no_agent_joins_never_starts_and_names_the_likely_cause(tmp_path, domain):
     key = auth.write_key_file(tmp_path / 'run.key')
-    proc = _launch('--nodes', 'world,evaluator', '--startup-timeout', '3', key=key, domain=domain, tmpdir=tmp_path)
+    proc = _launch('--nodes', 'world,evaluator', '--startup-timeout', '3', key=key, domain=domain)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 1 and len(_lines(err)) == 1, err
     assert 'no agent joined within 3 s' in err and 'LOCALHOST' in err

@@ -183,18 +183,19 @@ def run_processes(scenario_path, case, algorithm, seed, run, steps, warmup, n_se
 def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmup, bag_path,
                agent_timeout=5.0, on_start=None, keep_logs=None, timeout=None, key_file=None,
                nodes=None, domain_id=None, discovery=LOCALHOST, startup_timeout=120.0, agents_per_process=1,
-               foxglove=None, foxglove_wait=0.0):
+               foxglove=None, foxglove_wait=0.0, keep_failed_logs=False):
     """One distributed run, or this host's part of it; returns the evaluator's summary (None without one).
 
     `nodes`: the names to start here (default: all). `domain_id`: the run's
     domain (default: a leased one). `keep_logs`: a directory that gets every
-    node's log when the run is over; without one, a run that fails keeps
-    them in a new temporary directory, which its error names. `key_file`:
-    the run key (default: a fresh one, which only works when every node runs
-    here). `agents_per_process`: see `process_plan`. `foxglove`: (host, port) to serve the run on with the
+    node's log when the run is over; without one, `keep_failed_logs` keeps them
+    in a new temporary directory when the run fails (as `mtd launch` does), and
+    the error names where they are. `key_file`: the run key (default: a fresh
+    one, which only works when every node runs here). `agents_per_process`: see
+    `process_plan`. `foxglove`: (host, port) to serve the run on with the
     Foxglove bridge, one more process that nothing waits for; a bridge that
-    fails is a warning. `foxglove_wait`: seconds the world holds the first
-    step for a Foxglove client (0: none).
+    fails is a warning. `foxglove_wait`: seconds the world holds the first step
+    for a Foxglove client (0: none).
     """
     lease = DomainLease() if domain_id is None else contextlib.nullcontext()
     with lease, tempfile.TemporaryDirectory(prefix='mtd-launch-') as tmp:
@@ -208,7 +209,7 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
         plan = run_processes(scenario_path, case, algorithm, seed, run, steps, warmup, scenario.n_sensors, summary_path,
                              bag_path, key_path, agent_timeout, startup_timeout, agents_per_process, nodes, foxglove,
                              foxglove_wait)
-        keep = keep_logs
+        kept = None
         try:
             for name, package, exe, node_name, params in plan:
                 procs.start(name, [str(resolve_executable(package, exe)), *ros_args(node_name, params)])
@@ -229,20 +230,31 @@ def launch_run(scenario, scenario_path, case, algorithm, seed, run, steps, warmu
                                      if name.startswith('agent_') and proc.returncode not in (None, 0)]
             return summary
         except LaunchError as exc:
-            keep = keep or tempfile.mkdtemp(prefix='mtd-launch-logs-')
-            raise LaunchError(f'{exc} (node logs in {keep}/)') from None
+            if not (keep_failed_logs or keep_logs) or not procs.children:
+                raise
+            procs.stop()
+            kept = _keep_logs(tmp, keep_logs)
+            where = f'node logs in {kept}/' if kept else 'its node logs could not be kept'
+            raise LaunchError(f'{exc} ({where})') from None
         finally:
             procs.stop()
-            if keep is not None:
-                _keep_logs(tmp, keep)
+            if keep_logs is not None and kept is None:
+                _keep_logs(tmp, keep_logs)
 
 
-def _keep_logs(log_dir, keep):
-    """Copy every node's log (complete: the nodes are stopped) into `keep`."""
-    keep = Path(keep)
-    keep.mkdir(parents=True, exist_ok=True)
-    for log in Path(log_dir).glob('*.log'):
-        shutil.copy(log, keep / log.name)
+def _keep_logs(log_dir, keep=None):
+    """Copy every node's log (whole: the nodes are stopped) into `keep`, or a new temporary directory; where, or None.
+
+    None if it cannot be done: the run's own error is what the user must see.
+    """
+    try:
+        keep = Path(keep or tempfile.mkdtemp(prefix='mtd-launch-logs-'))
+        keep.mkdir(parents=True, exist_ok=True)
+        for log in Path(log_dir).glob('*.log'):
+            shutil.copy(log, keep / log.name)
+    except OSError:
+        return None
+    return keep
 
 
 def _wait_for_the_run(procs, deadline, timeout):
@@ -256,8 +268,7 @@ def _wait_for_the_run(procs, deadline, timeout):
     waiting = [leader] if leader else list(children)
     while any(children[name].poll() is None for name in waiting):
         if time.monotonic() > deadline:
-            dumped = procs.dump_stacks(waiting, STACK_SIGNAL)
-            raise LaunchError(f'run did not finish within {timeout:.0f} s' + _stacks_in(dumped))
+            raise LaunchError(f'run did not finish within {timeout:.0f} s' + _stacks(procs, waiting))
         if leader == 'world' and 'evaluator' in children and children['evaluator'].poll() not in (None, 0):
             raise LaunchError(f'the evaluator failed: {procs.log_tail("evaluator")}')
         time.sleep(0.05)
@@ -267,14 +278,18 @@ def _wait_for_the_run(procs, deadline, timeout):
                               f'{procs.log_tail(name, 1)}')
     if leader == 'world' and 'evaluator' in children and not procs.wait(['evaluator'], 30.0):
         tail = procs.log_tail('evaluator')
-        dumped = procs.dump_stacks(['evaluator'], STACK_SIGNAL)
         raise LaunchError(f'the evaluator did not finish within 30 s of the world: {tail}; '
-                          f'the world: {procs.log_tail("world", 2)}' + _stacks_in(dumped))
+                          f'the world: {procs.log_tail("world", 2)}' + _stacks(procs, ['evaluator']))
     procs.wait([n for n in children if is_agent_process(n)], 5.0)
 
 
-def _stacks_in(names):
-    return f'; the stacks of {", ".join(n.replace("_", " ") for n in names)} are in the log' if names else ''
+def _stacks(procs, names):
+    """Ask the live nodes of `names` for their stacks (into their logs); what the error line says of it."""
+    answers = procs.dump_stacks(names, STACK_SIGNAL)
+    said = [f'{name.replace("_", " ")}: ' + ('its stacks are in its log' if took else
+                                             'no stack (not in Python: starting, or past its exit)')
+            for name, took in answers.items()]
+    return f'; {"; ".join(said)}' if said else ''
 
 
 def _raise_interrupt(signum, frame):
@@ -373,7 +388,7 @@ def main(args):
                                      key_file=args.run_key_file, nodes=nodes, domain_id=args.domain_id,
                                      discovery=choices.discovery, startup_timeout=args.startup_timeout,
                                      agents_per_process=args.agents_per_process, foxglove=foxglove,
-                                     foxglove_wait=choices.foxglove_wait)
+                                     foxglove_wait=choices.foxglove_wait, keep_failed_logs=True)
             except LaunchError as exc:
                 print(f'mtd launch: error: {exc}', file=sys.stderr)
                 return 1

@@ -193,6 +193,7 @@ class ProcessGroup:
         self.log_dir = Path(log_dir)
         self.children = {}
         self.killed_any = False
+        self.stopped = False
 
     def start(self, name, command):
         log = open(self.log_dir / f'{name}.log', 'wb')
@@ -213,19 +214,33 @@ class ProcessGroup:
         return {n: p for n, p in self.children.items() if p.poll() is None}
 
     def dump_stacks(self, names, stack_signal, timeout=2.0):
-        """Send each live child of `names` the signal on which it writes its threads' stacks to its log; the names.
+        """Have each live child of `names` that catches `stack_signal` write its threads' stacks to its log.
 
-        For a node that outlived its run (`node_main.STACK_SIGNAL`): its log then says where it is stuck.
+        For a node that outlived its run (`node_main.STACK_SIGNAL`): its log then
+        says where it is stuck. Returns {name: True if its log took the stacks,
+        False if it does not catch the signal}: a process before its handler or
+        past Python's exit (native code) would die of it, so it is not sent.
         """
-        sizes = {}
+        sizes, answers = {}, {}
         for name in names:
-            if self.children[name].poll() is None:
-                sizes[name] = self._log_size(name)
-                self.children[name].send_signal(stack_signal)
-        deadline = time.monotonic() + timeout
-        while any(self._log_size(name) == size for name, size in sizes.items()) and time.monotonic() < deadline:
+            proc = self.children[name]
+            if proc.poll() is not None:
+                continue
+            if not catches(proc.pid, stack_signal):
+                answers[name] = False
+                continue
+            sizes[name] = self._log_size(name)
+            proc.send_signal(stack_signal)
+        deadline, last, still_since = time.monotonic() + timeout, None, time.monotonic()
+        while time.monotonic() < deadline:      # until every log has grown and then stayed put for 0.2 s
+            now = {name: self._log_size(name) for name in sizes}
+            if now != last:
+                last, still_since = now, time.monotonic()
+            elif all(now[name] != sizes[name] for name in sizes) and time.monotonic() - still_since > 0.2:
+                break
             time.sleep(0.05)
-        return [name for name, size in sizes.items() if self._log_size(name) != size]
+        answers.update({name: self._log_size(name) != size for name, size in sizes.items()})
+        return answers
 
     def _log_size(self, name):
         try:
@@ -244,7 +259,10 @@ class ProcessGroup:
         return True
 
     def stop(self, grace=5.0):
-        """SIGINT every live child (rclpy shuts down cleanly on it), SIGKILL what is left."""
+        """SIGINT every live child (rclpy shuts down cleanly on it), SIGKILL what is left; once."""
+        if self.stopped:
+            return
+        self.stopped = True
         for proc in self.alive().values():
             _signal_group(proc, signal.SIGINT)
         deadline = time.monotonic() + grace
@@ -264,6 +282,16 @@ class ProcessGroup:
             clean_shared_memory(self.env)
         elif self.env.get('ROS_DOMAIN_ID', '').isdigit():
             remove_unused_domain_ports(int(self.env['ROS_DOMAIN_ID']), ended)
+
+
+def catches(pid, sig):
+    """Whether process `pid` has a handler for signal `sig` (the SigCgt mask of /proc/PID/status)."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    caught = next((line.split()[1] for line in status.splitlines() if line.startswith('SigCgt:')), '0')
+    return bool(int(caught, 16) >> (sig - 1) & 1)
 
 
 def _signal_group(proc, sig):

@@ -41,8 +41,8 @@ def use_lockstep_profile(environ=os.environ):
         environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = environ['FASTDDS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
 
 
-#: The signal on which an mtd process writes every thread's Python stack to its stderr (its log under `mtd launch`),
-#: and goes on: how a launcher asks a node that outlived its run where it is stuck.
+#: The signal on which a process of mtd's nodes writes every thread's Python stack to its stderr (its log under
+#: `mtd launch`), and goes on: how the launcher asks a node that outlived its run where it is stuck.
 STACK_SIGNAL = signal.SIGUSR1
 
 #: MTD_EXECUTOR: which executor spins a process's nodes.
