@@ -136,3 +136,4 @@ def test_a_localhost_discovery_range_across_hosts_is_a_one_line_failure_not_a_re
     assert head.returncode == 1 and len(lines) == 1, err
     assert 'no agent joined within 10 s' in lines[0] and 'LOCALHOST' in lines[0]
     assert 'fraction' not in out
+    assert f'(node logs in {tmp_path}/mtd-launch-logs-' in lines[0]      # kept by the host, where the test looks
