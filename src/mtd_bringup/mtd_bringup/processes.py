@@ -231,6 +231,8 @@ class ProcessGroup:
                 continue
             sizes[name] = self._log_size(name)
             proc.send_signal(stack_signal)
+        if not sizes:
+            return answers
         deadline, last, still_since = time.monotonic() + timeout, None, time.monotonic()
         while time.monotonic() < deadline:      # until every log has grown and then stayed put for 0.2 s
             now = {name: self._log_size(name) for name in sizes}
